@@ -1,0 +1,40 @@
+# python -m valve_torchrl.evaluate experiment=<name> controller=<pid|open_loop|ddpg|capaci>
+#   controllers=[pid,ddpg] runs several side by side; they see the same noise realisation.
+defaults:
+  - base_evaluate
+  - _self_
+  - plant: foptd
+  - grade: nominal
+  - reference: benchmark
+  - noise: benchmark
+  - controller: pid
+  - experiment: null
+
+experiment: adhoc
+valve:
+  fS: ${mul:8.4,${grade.friction}}
+  fD: ${mul:3.524,${grade.friction}}
+sim:
+  dt: 0.1
+  duration: 2000.0
+  y0: null            # null: the loop starts at rest at the reference's first value
+  segment_steps: 50000
+  trace_dt: null      # null: a trace row every simulator step
+  device: cpu
+metrics:
+  step_response: false
+controllers: null
+policy: null
+cases: {}
+seed: 0
+figures: true
+zooms: []        # [t0, t1] windows drawn as zoomed panels
+
+hydra:
+  run:
+    dir: runs/evaluate/${experiment}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/evaluate-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

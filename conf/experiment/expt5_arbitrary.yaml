@@ -1,0 +1,7 @@
+# @package _global_
+# Expt-5: the arbitrary piecewise-linear waveform. Paper: RL tracks closely, the PID lags.
+defaults:
+  - override /reference: arbitrary
+  - override /noise: benchmark
+experiment: expt5_arbitrary
+zooms: [[100, 700], [1150, 1800]]

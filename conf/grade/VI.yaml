@@ -1,0 +1,4 @@
+# Graded-Learning stage VI: L = 2.5 s, fS and fD at 1 of nominal (8.40, 3.524).
+name: VI
+L: 2.5
+friction: 1.0

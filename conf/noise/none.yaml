@@ -1,0 +1,2 @@
+# No disturbance anywhere.
+name: none

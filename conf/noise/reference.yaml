@@ -1,0 +1,3 @@
+# Expt-3a: sigma = 3.0 at 1 Hz on the controller input (the reference the controller sees).
+name: reference
+reference: {mean: 0.0, sigma: 3.0, rate_hz: 1.0}

@@ -1,0 +1,273 @@
+"""Config schemas (Hydra ConfigStore ``base_*``), resolvers, and validation with clear errors.
+
+The values live in ``conf/``; these dataclasses give them types. Entry points convert the composed
+``DictConfig`` with ``to_object`` and pass plain objects on, so library code never sees a
+``DictConfig``. Every check names the offending key and its allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+__all__ = [
+    "CONF_DIR",
+    "ConfigError",
+    "EvaluateConfig",
+    "check_multiple",
+    "controller_option",
+    "register",
+]
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+class ConfigError(ValueError):
+    """A config value outside its allowed range; the message names the key."""
+
+
+# ----------------------------------------------------------------------------- schemas
+@dataclass
+class PlantConfig:
+    """The process. ``kind``: foptd | perturbation | foptd_perturbed (see ``plant.process``)."""
+
+    name: str = "foptd"
+    kind: str = "foptd"
+    k: float = 3.8163  # flow per % open
+    T: float = 156.46  # s
+    L: float = 2.5  # s
+
+
+@dataclass
+class ValveConfig:
+    """Stiction parameters, % of travel (nominal fS = 8.40, fD = 3.524)."""
+
+    fS: float = 8.4
+    fD: float = 3.524
+
+
+@dataclass
+class GradeConfig:
+    """A Graded-Learning stage: delay and friction as a fraction of nominal."""
+
+    name: str = "VI"
+    L: float = 2.5  # s
+    friction: float = 1.0  # fS, fD as a fraction of 8.40, 3.524
+
+
+@dataclass
+class SimConfig:
+    dt: float = 0.1  # simulator step h, s
+    duration: float = 2000.0  # s
+    y0: float | None = None  # initial flow; None: at rest at the reference's first value
+    segment_steps: int = 50_000  # steps simulated per segment (bounds memory on long runs)
+    trace_dt: float | None = None  # trace.csv row spacing, s; None: every simulator step
+    device: str = "cpu"  # cpu | cuda | auto
+
+
+@dataclass
+class GaussianConfig:
+    mean: float = 0.0
+    sigma: float = 0.0
+    rate_hz: float | None = 1.0  # sample-and-hold rate; None: every simulator step
+
+
+@dataclass
+class VibrationConfig:
+    amplitudes: list[float] = field(default_factory=lambda: [1.0])
+    f_min_hz: float = 30.0
+    f_max_hz: float = 100.0
+
+
+@dataclass
+class NoiseConfig:
+    name: str = "none"
+    reference: GaussianConfig | None = None
+    plant_input: GaussianConfig | None = None
+    plant_output: GaussianConfig | None = None
+    vibration: VibrationConfig | None = None
+
+
+@dataclass
+class ReferenceConfig:
+    """Piecewise-constant (``steps``) or piecewise-linear (``linear``) through (times, values)."""
+
+    name: str = "constant"
+    kind: str = "steps"
+    times: list[float] = field(default_factory=lambda: [0.0])
+    values: list[float] = field(default_factory=lambda: [100.0])
+    scale: float = 1.0
+
+
+@dataclass
+class MetricsConfig:
+    step_response: bool = False  # compute overshoot, settling and rise time (single-step runs)
+
+
+@dataclass
+class PIDConfig:
+    name: str = "pid"
+    kind: str = "pid"
+    Kp: float = 0.3631
+    Ki: float = 0.0045
+    Kd: float = -1.72
+    N: float = 0.0114
+    dt: float = 0.1
+    saturate: bool = False
+    anti_windup: bool = True
+    u_min: float = 0.0
+    u_max: float = 100.0
+
+
+@dataclass
+class OpenLoopConfig:
+    name: str = "open_loop"
+    kind: str = "open_loop"
+    u: float = 50.0  # % open
+    dt: float = 0.1
+
+
+@dataclass
+class PolicyControllerConfig:
+    name: str = "ddpg"
+    kind: str = "policy"
+    path: str | None = None  # policy.pt (TorchScript)
+    dt: float | None = None  # None: the sample time stored in the policy file
+
+
+@dataclass
+class CapaciConfig(PIDConfig):
+    name: str = "capaci"
+    kind: str = "capaci"
+    fS_hat: float = 8.4  # friction estimates, %
+    fD_hat: float = 3.524
+    k_hat: float = 3.8163  # process-gain estimate for x_ss = r / k_hat
+    a: float = 1.5  # first move = a * fS_hat (a > 1 so the valve surely slips)
+    rest_window_s: float = 20.0  # the loop is at rest when y moved less than rest_tol over this
+    rest_tol: float = 0.05
+    e_tol: float = 0.5  # compensate only if |e| exceeds this at rest
+    release_tol: float = 2.0  # return to PID when |r change| or |e| exceeds this
+
+
+CONTROLLER_SCHEMAS = {
+    "pid": PIDConfig, "open_loop": OpenLoopConfig, "policy": PolicyControllerConfig,
+    "capaci": CapaciConfig,
+}
+
+
+@dataclass
+class EvaluateConfig:
+    experiment: str = "adhoc"
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    valve: ValveConfig = field(default_factory=ValveConfig)
+    grade: GradeConfig = field(default_factory=GradeConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    controller: Any = None
+    controllers: list[str] | None = None  # run several controller options side by side
+    policy: str | None = None  # policy.pt for controller=ddpg
+    cases: dict[str, list[str]] = field(default_factory=dict)  # case -> ["dotted.key=value", ...]
+    seed: int = 0
+    figures: bool = True
+    zooms: list[list[float]] = field(default_factory=list)  # [t0, t1] windows for zoomed panels
+
+
+def _mul(*xs: float) -> float:
+    return math.prod(float(x) for x in xs)
+
+
+def register() -> None:
+    """Register the schemas and the ``mul`` resolver (idempotent; entry points call it)."""
+    if not OmegaConf.has_resolver("mul"):
+        OmegaConf.register_new_resolver("mul", _mul)
+    cs = ConfigStore.instance()
+    cs.store(name="base_evaluate", node=EvaluateConfig)
+
+
+register()
+
+
+# -------------------------------------------------------------------------- validation
+def _require(ok: bool, key: str, rule: str, value) -> None:
+    if not ok:
+        raise ConfigError(f"{key} must be {rule}, got {value!r}")
+
+
+def check_multiple(period: float, h: float, key: str) -> int:
+    """Whole simulator steps in ``period``, or a ``ConfigError`` naming ``key``."""
+    from valve_torchrl.plant.loop import steps_per
+
+    try:
+        return steps_per(period, h, key)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+
+
+def validate_physics(plant: PlantConfig, valve: ValveConfig, sim_dt: float) -> None:
+    """Plant, valve and step: the checks shared by evaluation and training."""
+    _require(sim_dt > 0, "sim.dt", "> 0 s", sim_dt)
+    _require(plant.k > 0, "plant.k", "> 0 (flow per % open)", plant.k)
+    _require(plant.T > 0, "plant.T", "> 0 s", plant.T)
+    _require(plant.L >= 0, "plant.L", ">= 0 s", plant.L)
+    _require(valve.fS >= 0, "valve.fS", ">= 0 (% of travel)", valve.fS)
+    _require(valve.fD >= 0, "valve.fD", ">= 0 (% of travel)", valve.fD)
+    _require(valve.fD <= valve.fS, "valve.fD", f"<= valve.fS = {valve.fS} (kinetic friction "
+             "cannot exceed static friction in this model)", valve.fD)
+    from valve_torchrl.plant.process import PROCESS_KINDS
+
+    _require(plant.kind in PROCESS_KINDS, "plant.kind", f"one of {PROCESS_KINDS}", plant.kind)
+
+
+def validate_noise(noise: NoiseConfig, sim_dt: float) -> None:
+    for where in ("reference", "plant_input", "plant_output"):
+        g = getattr(noise, where)
+        if g is None:
+            continue
+        _require(g.sigma >= 0, f"noise.{where}.sigma", ">= 0", g.sigma)
+        _require(g.rate_hz is None or g.rate_hz > 0, f"noise.{where}.rate_hz", "> 0 Hz or null", g.rate_hz)
+    v = noise.vibration
+    if v is not None:
+        _require(0 < v.f_min_hz <= v.f_max_hz, "noise.vibration.f_min_hz", f"in (0, f_max_hz = {v.f_max_hz}]", v.f_min_hz)
+        max_dt = 0.2 / v.f_max_hz
+        _require(sim_dt <= max_dt + 1e-12, "sim.dt", f"<= {max_dt:g} s so that {v.f_max_hz:g} Hz "
+                 "vibration is represented (5 samples a period)", sim_dt)
+
+
+def validate_evaluate(cfg: EvaluateConfig) -> None:
+    """Every check of an evaluation config; raises ``ConfigError`` naming the key."""
+    validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
+    validate_noise(cfg.noise, cfg.sim.dt)
+    _require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
+    check_multiple(cfg.sim.duration, cfg.sim.dt, "sim.duration")
+    if cfg.sim.trace_dt is not None:
+        check_multiple(cfg.sim.trace_dt, cfg.sim.dt, "sim.trace_dt")
+    _require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
+    _require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
+    _require(cfg.reference.kind in ("steps", "linear"), "reference.kind", "'steps' or 'linear'", cfg.reference.kind)
+
+
+# -------------------------------------------------------------------------- controllers
+def controller_option(name: str) -> DictConfig:
+    """The YAML of ``conf/controller/<name>.yaml``; a clear error listing options otherwise."""
+    path = CONF_DIR / "controller" / f"{name}.yaml"
+    if not path.is_file():
+        options = sorted(p.stem for p in (CONF_DIR / "controller").glob("*.yaml"))
+        raise ConfigError(f"controllers: unknown controller {name!r}; options are {options}")
+    return OmegaConf.load(path)
+
+
+def controller_config(node: Any):
+    """Typed controller config from a resolved mapping, by its ``kind``."""
+    node = OmegaConf.create(node) if not isinstance(node, DictConfig) else node
+    kind = node.get("kind")
+    if kind not in CONTROLLER_SCHEMAS:
+        raise ConfigError(f"controller.kind must be one of {sorted(CONTROLLER_SCHEMAS)}, got {kind!r}")
+    typed = OmegaConf.merge(OmegaConf.structured(CONTROLLER_SCHEMAS[kind]), node)
+    return OmegaConf.to_object(typed)

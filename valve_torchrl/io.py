@@ -1,0 +1,64 @@
+"""Small file helpers: atomic writes and the no-overwrite guard for run directories."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+__all__ = ["RunDirError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "guard_fresh"]
+
+
+class RunDirError(FileExistsError):
+    """A run would overwrite results that are already on disk."""
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename: all or nothing."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if hasattr(obj, "item") and getattr(obj, "ndim", 1) == 0:
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None  # JSON has no NaN: a metric that does not apply is null
+    return obj
+
+
+def atomic_write_json(path: str | Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=False) + "\n")
+
+
+def guard_fresh(directory: str | Path, names: Iterable[str]) -> None:
+    """Refuse to run where any of ``names`` already exists: results are never overwritten."""
+    directory = Path(directory)
+    clash = [n for n in names if (directory / n).exists()]
+    if clash:
+        raise RunDirError(
+            f"{directory} already holds {clash}; refusing to overwrite results. "
+            "Choose a new run directory (hydra.run.dir=...) or move the old one."
+        )

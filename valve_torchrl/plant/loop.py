@@ -1,0 +1,333 @@
+"""The closed valve loop: controller -> valve -> process -> measurement, batched in torch.
+
+This is the one simulator of the project. The evaluation runs, the TorchRL env and the stability
+analysis all advance the loop through ``LoopEngine.run``.
+
+One simulator step ``n`` (``t = n h``) does, in order:
+
+1. ``y_meas[n] = C z[n] + d_out[n]``, the flow the controller sees (``z`` is the process state);
+2. at the controller's sample instants, ``u[n] = controller(r_seen[n], y_meas[n])``, else the
+   previous ``u`` is held;
+3. ``x[n] = stiction(x[n-1], u[n] + d_in[n])``;
+4. ``z[n+1] = Phi z[n] + Gamma0 x[n-m] + Gamma1 x[n-m-1]``, the exact ZOH process update.
+
+**Why chunks.** With a sticky valve, ``x`` is constant for long stretches, and while it is, the
+process, the measurement, the controller's linear pre-filter and therefore every candidate command
+are known in closed form for many steps ahead. The engine speculates that the valve stays stuck
+over a chunk, computes the chunk with log-depth scans (``lti.lti_scan``), finds the first step at
+which any valve of the batch would slip (the valve's own ``slips`` test), commits the chunk up to
+and including that step, and carries on. The result equals the step-by-step recursion above to
+rounding (tested to 1e-9), at a fraction of the per-step torch overhead: that is what lets
+Expt-4's 2 million steps at h = 1 ms run in seconds.
+
+Controllers whose memory is not a linear filter of the error (the Capaci compensator, a PID with
+clamping anti-windup) set ``sequential = True`` and are stepped one simulator step at a time.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import torch
+
+from valve_torchrl.plant.lti import ContinuousLTI, DiscreteLTI, ScanPowers, discretize, lti_scan
+from valve_torchrl.plant.process import process_model
+from valve_torchrl.plant.valve import slips, stiction_step
+
+__all__ = ["Controller", "LoopEngine", "LoopRecord", "Plant", "steps_per"]
+
+
+def steps_per(period: float, h: float, key: str = "controller.dt") -> int:
+    """Whole simulator steps in ``period``; a clear error when it is not a multiple of ``h``."""
+    ratio = period / h
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+        raise ValueError(
+            f"{key} = {period} s must be a positive whole multiple of sim.dt = {h} s "
+            f"(got {ratio:.6g} steps)"
+        )
+    return n
+
+
+@dataclass
+class Plant:
+    """Valve parameters and the discretised process, batched.
+
+    Attributes
+    ----------
+    process : DiscreteLTI
+        Exact ZOH process from valve position (%) to flow, ``Gamma`` shape ``(B, n)``.
+    f_s, f_d : torch.Tensor
+        Static and dynamic friction, %, shape ``(B,)``.
+    """
+
+    process: DiscreteLTI
+    f_s: torch.Tensor
+    f_d: torch.Tensor
+
+    @staticmethod
+    def build(
+        kind: str, k, T: float, L, f_s, f_d, h: float, batch: int,
+        dtype: torch.dtype = torch.float64, device: torch.device | str | None = None,
+    ) -> Plant:
+        """Discretise a process kind; ``k``, ``L``, ``f_s`` and ``f_d`` are scalars or ``(batch,)``."""
+        model, uses_k_and_L = process_model(kind, T)
+
+        def per_env(v):
+            return torch.as_tensor(v, dtype=torch.float64).expand(batch).clone()
+
+        k = per_env(k if uses_k_and_L else 1.0)
+        L = per_env(L if uses_k_and_L else 0.0)
+        process = discretize(model, h, gain=k, L=L, dtype=dtype, device=device)
+        return Plant(
+            process=process,
+            f_s=per_env(f_s).to(dtype=dtype, device=device),
+            f_d=per_env(f_d).to(dtype=dtype, device=device),
+        )
+
+    @property
+    def batch(self) -> int:
+        return self.f_s.shape[0]
+
+    def dc_gain(self) -> torch.Tensor:
+        """Static gain from valve position to flow, shape ``(B,)``."""
+        return self.process.dc_gain()
+
+
+class Controller(ABC):
+    """What the loop needs of a controller.
+
+    A controller has a linear pre-filter of the error ``e = r_seen - y_meas`` (its integrator and
+    derivative filter, say), run every simulator step, and a memoryless output map evaluated at
+    its sample instants, every ``dt`` seconds, and held in between. Sequential controllers
+    (``sequential = True``) instead implement ``step`` and keep their own state.
+    """
+
+    dt: float  # sample time, s
+    prefilter: ContinuousLTI | None = None  # driven by e; its states feed ``output``
+    sequential: bool = False
+
+    @abstractmethod
+    def initial_state(self, r0: torch.Tensor, y0: torch.Tensor, u0: torch.Tensor) -> torch.Tensor:
+        """Pre-filter state at the start, shape ``(B, n_c)``: the loop starts at rest at ``u0``."""
+
+    @abstractmethod
+    def output(self, c: torch.Tensor, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
+        """Command ``u`` (%), from pre-filter states ``c`` ``(B, K, n_c)`` and ``(B, K)`` signals."""
+
+    def step(self, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
+        """One step of a sequential controller, ``(B,)`` -> ``(B,)``."""
+        raise NotImplementedError
+
+
+@dataclass
+class LoopRecord:
+    """Signals of ``K`` committed simulator steps, each shape ``(B, K)``.
+
+    ``y`` is the measured flow (with output disturbances), ``y_true`` the process output, ``u`` the
+    controller's command (%), ``x`` the valve position (%).
+    """
+
+    y: torch.Tensor
+    y_true: torch.Tensor
+    u: torch.Tensor
+    x: torch.Tensor
+
+
+class LoopEngine:
+    """Runs a ``Plant`` under a ``Controller`` at simulator step ``h`` (see module docstring).
+
+    Parameters
+    ----------
+    plant : Plant
+        The batched plant.
+    controller : Controller
+        Its sample time must be a whole multiple of ``h``.
+    h : float
+        Simulator step, s.
+    max_chunk : int
+        Longest speculative chunk, steps; longer chunks amortise torch overhead better but waste
+        more work when a valve slips early in them.
+    """
+
+    def __init__(self, plant: Plant, controller: Controller, h: float, max_chunk: int = 2048):
+        self.plant, self.controller, self.h = plant, controller, float(h)
+        self.every = steps_per(controller.dt, h)
+        proc = plant.process
+        self.dtype, self.device = proc.Phi.dtype, proc.Phi.device
+        self.max_chunk = 1 if controller.sequential else int(max_chunk)
+        self._chunk = min(64, self.max_chunk)
+        self.proc_powers = ScanPowers(proc.Phi, self.max_chunk)
+        self.m = proc.m.to(self.device).expand(plant.batch)  # whole-step delay, (B,)
+        self.m_col = self.m[:, None]
+        self.hist_len = int(self.m.max()) + 2
+        self.Phi_T = proc.Phi.T.contiguous()
+        if controller.prefilter is not None and not controller.sequential:
+            pre = discretize(controller.prefilter, h, dtype=self.dtype, device=self.device)
+            self.pre_Gamma = pre.Gamma0 + pre.Gamma1  # no delay: Gamma1 is zero
+            self.pre_powers = ScanPowers(pre.Phi, self.max_chunk)
+        else:
+            self.pre_Gamma = None
+        B = plant.batch
+        self.n = 0  # global step: sample instants are where n % every == 0
+        self.z = torch.zeros(B, proc.order, dtype=self.dtype, device=self.device)
+        self.x = torch.zeros(B, dtype=self.dtype, device=self.device)
+        self.hist = torch.zeros(B, self.hist_len, dtype=self.dtype, device=self.device)
+        self.ptr = 0  # ring position of x[n]; x[n-i] is at (ptr - i) % hist_len
+        self.c = torch.zeros(B, 0, dtype=self.dtype, device=self.device)
+        self.u = torch.zeros(B, dtype=self.dtype, device=self.device)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, y0: torch.Tensor, r0: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Put (the masked part of) the loop at rest at flow ``y0`` (shape ``(B,)``).
+
+        The valve sits at ``x = y0 / gain`` with the delay line filled with ``x``, the process at
+        its steady state, and the controller at rest at ``u = x`` (SPEC section 1).
+        """
+        y0 = torch.as_tensor(y0, dtype=self.dtype, device=self.device).expand(self.plant.batch)
+        r0 = torch.as_tensor(r0, dtype=self.dtype, device=self.device).expand(self.plant.batch)
+        x0 = y0 / self.plant.dc_gain()
+        z0 = self.plant.process.steady_state(x0)
+        c0 = self.controller.initial_state(r0, y0, x0).to(self.dtype)
+        if mask is None:
+            self.x, self.z, self.u = x0.clone(), z0, x0.clone()
+            self.hist = x0[:, None].expand(-1, self.hist_len).clone()
+            self.c = c0
+        else:
+            self.x = torch.where(mask, x0, self.x)
+            self.u = torch.where(mask, x0, self.u)
+            self.z = torch.where(mask[:, None], z0, self.z)
+            self.hist = torch.where(mask[:, None], x0[:, None], self.hist)
+            if self.c.shape != c0.shape:
+                self.c = c0.clone()
+            self.c = torch.where(mask[:, None], c0, self.c)
+
+    def y_now(self) -> torch.Tensor:
+        """Process output at the current step (before output disturbances), shape ``(B,)``."""
+        return self.z @ self.plant.process.C
+
+    # -------------------------------------------------------------------- run
+    def run(
+        self,
+        r_seen: torch.Tensor,
+        d_in: torch.Tensor | None = None,
+        d_out: torch.Tensor | None = None,
+    ) -> LoopRecord:
+        """Advance ``K`` simulator steps.
+
+        Parameters
+        ----------
+        r_seen : torch.Tensor
+            Reference the controller sees at each step, shape ``(B, K)``.
+        d_in, d_out : torch.Tensor, optional
+            Plant-input and plant-output disturbances, shape ``(B, K)``.
+
+        Returns
+        -------
+        LoopRecord
+            The committed signals of the ``K`` steps.
+        """
+        B, K = r_seen.shape
+        rec = LoopRecord(*(torch.empty(B, K, dtype=self.dtype, device=self.device) for _ in range(4)))
+        done = 0
+        while done < K:
+            n_chunk = min(self._chunk, K - done)
+            sl = slice(done, done + n_chunk)
+            accepted = self._chunk_step(
+                r_seen[:, sl],
+                None if d_in is None else d_in[:, sl],
+                None if d_out is None else d_out[:, sl],
+                rec, done,
+            )
+            done += accepted
+            if accepted == n_chunk:
+                self._chunk = min(self.max_chunk, 2 * self._chunk)
+            else:
+                self._chunk = max(min(8, self.max_chunk), min(self.max_chunk, 2 * accepted))
+        return rec
+
+    def _delayed_inputs(self, K: int) -> torch.Tensor:
+        """Valve positions ``x[n+j-m-1]`` for ``j = 0..K``, speculating a stuck valve, ``(B, K+1)``."""
+        rel = torch.arange(K + 1, device=self.device) - 1 - self.m_col  # offset from n, (B, K+1)
+        past = self.hist.gather(1, torch.remainder(self.ptr + rel, self.hist_len))
+        return torch.where(rel < 0, past, self.x[:, None])
+
+    def _chunk_step(self, r_seen, d_in, d_out, rec: LoopRecord, offset: int) -> int:
+        """Speculate a stuck valve over the chunk, commit up to the first slip; returns steps done."""
+        K = r_seen.shape[1]
+        proc = self.plant.process
+        seq = self._delayed_inputs(K)  # x[n+j-m-1], j = 0..K
+        xb, xa = seq[:, :K], seq[:, 1:]
+        v = xa[..., None] * proc.Gamma0[:, None, :] + xb[..., None] * proc.Gamma1[:, None, :]
+        Z = lti_scan(self.proc_powers, self.z, v)  # z[n+1 .. n+K]
+        Z_now = torch.cat([self.z[:, None], Z[:, :-1]], 1)  # z[n .. n+K-1]
+        y_true = Z_now @ proc.C
+        y_meas = y_true if d_out is None else y_true + d_out
+        ctrl = self.controller
+
+        if ctrl.sequential:  # K == 1
+            u = ctrl.step(r_seen[:, 0], y_meas[:, 0])[:, None]
+            C_next = self.c[:, None]
+        else:
+            if self.pre_Gamma is not None:
+                e = r_seen - y_meas
+                C_next = lti_scan(self.pre_powers, self.c, e[..., None] * self.pre_Gamma)
+                C_now = torch.cat([self.c[:, None], C_next[:, :-1]], 1)
+            else:
+                C_next = C_now = self.c[:, None].expand(-1, K, -1)
+            u = self._outputs(C_now, r_seen, y_meas)
+        if torch.isnan(u).any():
+            raise FloatingPointError(
+                f"NaN in the loop: controller {type(ctrl).__name__} returned NaN at step "
+                f"{self.n + int(torch.isnan(u).any(0).nonzero()[0])} (t = "
+                f"{(self.n + int(torch.isnan(u).any(0).nonzero()[0])) * self.h:.3f} s)"
+            )
+        w = u if d_in is None else u + d_in
+        slip = slips(self.x[:, None], w, self.plant.f_s[:, None]).any(0)
+        k = int(slip.to(torch.int8).argmax()) if bool(slip.any()) else K - 1
+        x_new = stiction_step(self.x, w[:, k], self.plant.f_s, self.plant.f_d)
+
+        # The process update of step k sees x[n+k-m]: the new position when m == 0.
+        xa_k = torch.where(self.m == 0, x_new, xa[:, k])
+        self.z = Z_now[:, k] @ self.Phi_T + xa_k[:, None] * proc.Gamma0 + xb[:, k, None] * proc.Gamma1
+
+        n_acc = k + 1
+        out = slice(offset, offset + n_acc)
+        rec.y[:, out] = y_meas[:, :n_acc]
+        rec.y_true[:, out] = y_true[:, :n_acc]
+        rec.u[:, out] = u[:, :n_acc]
+        rec.x[:, out] = self.x[:, None]
+        rec.x[:, offset + k] = x_new
+        self._push_history(n_acc, x_new)
+        self.c = C_next[:, k]
+        self.u = u[:, k]
+        self.x = x_new
+        self.n += n_acc
+        return n_acc
+
+    def _outputs(self, C_now, r_seen, y_meas) -> torch.Tensor:
+        """Commands over the chunk: the output map at sample instants, held in between."""
+        K = r_seen.shape[1]
+        if self.every == 1:
+            return self.controller.output(C_now, r_seen, y_meas)
+        first = (-self.n) % self.every  # first sample instant in the chunk
+        js = list(range(first, K, self.every))
+        if not js:
+            return self.u[:, None].expand(-1, K)
+        u_s = self.controller.output(C_now[:, js], r_seen[:, js], y_meas[:, js])  # (B, S)
+        # Sample count at or before each j; 0 means "before the first sample": keep the held u.
+        count = torch.div(torch.arange(K, device=self.device) - first, self.every, rounding_mode="floor") + 1
+        table = torch.cat([self.u[:, None], u_s], 1)
+        return table[:, count.clamp(min=0)]
+
+    def _push_history(self, n_acc: int, x_new: torch.Tensor) -> None:
+        """Record ``x`` for the committed steps: stuck for all but the last, then ``x_new``."""
+        D = self.hist_len
+        if n_acc - 1 >= D:  # the stuck stretch covers the whole ring
+            self.hist[:] = self.x[:, None]
+        elif n_acc > 1:
+            idx = torch.remainder(self.ptr + torch.arange(n_acc - 1, device=self.device), D)
+            self.hist[:, idx] = self.x[:, None]
+        self.hist[:, (self.ptr + n_acc - 1) % D] = x_new
+        self.ptr = (self.ptr + n_acc) % D

@@ -1,0 +1,92 @@
+"""Figures as pure functions: each reads result files and writes one PNG.
+
+Any figure can be rebuilt alone from a run directory, without re-running anything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_case_grid", "plot_trace", "read_trace"]
+
+COLORS = {"pid": "tab:orange", "ddpg": "tab:blue", "capaci": "tab:green", "open_loop": "tab:gray"}
+
+
+def read_trace(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
+    """``trace.csv`` (long format) as ``{controller: {column: (N,) array}}``."""
+    data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    data = np.atleast_1d(data)
+    names = [n for n in data.dtype.names if n != "controller"]
+    out = {}
+    for ctrl in dict.fromkeys(data["controller"].tolist()):
+        rows = data[data["controller"] == ctrl]
+        out[str(ctrl)] = {n: np.asarray(rows[n], dtype=float) for n in names}
+    return out
+
+
+def _flows(ax, traces, window=None, legend=True):
+    first = next(iter(traces.values()))
+    sel = slice(None) if window is None else (first["t"] >= window[0]) & (first["t"] <= window[1])
+    ax.plot(first["t"][sel], first["reference"][sel], "k--", lw=1.0, label="reference")
+    for ctrl, tr in traces.items():
+        s = slice(None) if window is None else (tr["t"] >= window[0]) & (tr["t"] <= window[1])
+        ax.plot(tr["t"][s], tr["y"][s], lw=1.0, color=COLORS.get(ctrl), label=ctrl)
+    ax.set_ylabel("flow")
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(loc="best", fontsize=8)
+
+
+def plot_trace(
+    trace_csv: str | Path, out_png: str | Path, title: str = "",
+    zooms: Sequence[tuple[float, float]] = (),
+) -> Path:
+    """Reference and each controller's flow, their valve positions, and optional zoomed panels."""
+    traces = read_trace(trace_csv)
+    n_zoom = len(zooms)
+    fig = plt.figure(figsize=(10, 6 + 2.5 * ((n_zoom + 1) // 2)), constrained_layout=True)
+    rows = 2 + (n_zoom + 1) // 2
+    gs = fig.add_gridspec(rows, 2, height_ratios=[2, 1] + [1.2] * (rows - 2))
+    ax = fig.add_subplot(gs[0, :])
+    _flows(ax, traces)
+    ax.set_title(title)
+    axv = fig.add_subplot(gs[1, :], sharex=ax)
+    for ctrl, tr in traces.items():
+        axv.plot(tr["t"], tr["x"], lw=0.8, color=COLORS.get(ctrl), label=f"{ctrl} valve x")
+    axv.set_ylabel("valve position, %")
+    axv.set_xlabel("t, s")
+    axv.grid(alpha=0.3)
+    for i, window in enumerate(zooms):
+        axz = fig.add_subplot(gs[2 + i // 2, i % 2])
+        _flows(axz, traces, window, legend=False)
+        axz.set_title(f"zoom {window[0]:g}-{window[1]:g} s", fontsize=9)
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png
+
+
+def plot_case_grid(case_traces: dict[str, str | Path], out_png: str | Path, title: str = "", ncols: int = 2) -> Path:
+    """One flow panel per case (the DoE's 2 x 2 grid), from each case's ``trace.csv``."""
+    n = len(case_traces)
+    nrows = (n + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.5 * ncols, 3.5 * nrows), squeeze=False,
+                             constrained_layout=True)
+    for ax, (case, path) in zip(axes.flat, case_traces.items(), strict=False):
+        _flows(ax, read_trace(path))
+        ax.set_title(case, fontsize=9)
+        ax.set_xlabel("t, s")
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title)
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png
