@@ -4,4 +4,4 @@ defaults:
   - override /reference: benchmark
   - override /noise: benchmark
 experiment: expt2_benchmark
-zooms: [[180, 420], [580, 820], [780, 1020], [1380, 1620]]
+zooms: [[180.0, 420.0], [580.0, 820.0], [780.0, 1020.0], [1380.0, 1620.0]]

@@ -5,4 +5,4 @@ defaults:
   - override /reference: benchmark
   - override /noise: reference
 experiment: expt3a_noise_reference
-zooms: [[580, 820]]
+zooms: [[580.0, 820.0]]

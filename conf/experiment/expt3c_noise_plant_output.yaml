@@ -4,4 +4,4 @@ defaults:
   - override /reference: benchmark
   - override /noise: plant_output
 experiment: expt3c_noise_plant_output
-zooms: [[580, 820]]
+zooms: [[580.0, 820.0]]

@@ -8,4 +8,4 @@ experiment: expt4_vibration
 sim:
   dt: 0.001
   trace_dt: 0.1
-zooms: [[600, 610]]
+zooms: [[600.0, 610.0]]

@@ -4,4 +4,4 @@ defaults:
   - override /reference: arbitrary
   - override /noise: benchmark
 experiment: expt5_arbitrary
-zooms: [[100, 700], [1150, 1800]]
+zooms: [[100.0, 700.0], [1150.0, 1800.0]]

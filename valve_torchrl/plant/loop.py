@@ -241,10 +241,11 @@ class LoopEngine:
                 rec, done,
             )
             done += accepted
+            # Grow while the valve sticks; after a slip, restart near the stretch just seen.
             if accepted == n_chunk:
                 self._chunk = min(self.max_chunk, 2 * self._chunk)
             else:
-                self._chunk = max(min(8, self.max_chunk), min(self.max_chunk, 2 * accepted))
+                self._chunk = max(1, min(self.max_chunk, accepted))
         return rec
 
     def _delayed_inputs(self, K: int) -> torch.Tensor:

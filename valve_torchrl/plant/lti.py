@@ -242,6 +242,8 @@ def lti_scan(powers: ScanPowers, z0: torch.Tensor, v: torch.Tensor) -> torch.Ten
         States ``z[1..K]``, shape ``(B, K, n)``.
     """
     K = v.shape[1]
+    if K == 1:  # the common case when the valve slips every step: skip the scan machinery
+        return (z0 @ powers.doubling[0] + v[:, 0])[:, None]
     acc = v.clone()
     # Hillis-Steele doubling: after level l, acc[j] sums the last 2^(l+1) inputs, each pushed
     # through the right power of Phi. The right-hand side is materialised before the in-place add,

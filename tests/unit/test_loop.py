@@ -1,0 +1,142 @@
+"""The chunked loop engine against a plain step-by-step loop written here from SPEC's formulas."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from valve_torchrl.controllers.pid import PID
+from valve_torchrl.plant.loop import Controller, LoopEngine, Plant, steps_per
+
+K, T = 3.8163, 156.46
+GAINS = dict(Kp=0.3631, Ki=0.0045, Kd=-1.72, N=0.0114)
+
+
+class SampledP(Controller):
+    """A proportional law sampled every dt (held in between), for the hold logic."""
+
+    prefilter = None
+
+    def __init__(self, dt, kp=0.5, bias=20.0):
+        self.dt, self.kp, self.bias = dt, kp, bias
+
+    def initial_state(self, r0, y0, u0):
+        return torch.zeros(r0.shape[0], 0, dtype=r0.dtype)
+
+    def output(self, c, r_seen, y_meas):
+        return self.bias + self.kp * (r_seen - y_meas)
+
+
+def naive_loop(h, L, fS, fD, r_seen, d_in, d_out, y0, law, every):
+    """SPEC section 1 step by step: exact fractional-delay FOPTD, stiction valve, held command."""
+    m = int(math.floor(L / h + 1e-9))
+    d = L - m * h
+    d = 0.0 if d < 1e-9 * h else d
+    a = math.exp(-h / T)
+    b0, b1 = K * (1 - math.exp(-(h - d) / T)), K * (math.exp(-(h - d) / T) - a)
+    x = y0 / K
+    hist = [x] * (m + 2)
+    y, u = y0, x
+    state = law["init"](x)
+    ys, xs, us = [], [], []
+    for n in range(len(r_seen)):
+        ym = y + d_out[n]
+        if n % every == 0:
+            u, state = law["step"](state, r_seen[n], ym)
+        else:
+            state = law["advance"](state, r_seen[n], ym)
+        uc = min(max(u + d_in[n], 0.0), 100.0)
+        e = uc - x
+        if e > fS:
+            x = uc - fD
+        elif e < -fS:
+            x = uc + fD
+        x = min(max(x, 0.0), 100.0)
+        hist.append(x)
+        ys.append(ym), xs.append(x), us.append(u)
+        y = a * y + b0 * hist[-1 - m] + b1 * hist[-2 - m]
+    return np.array(ys), np.array(xs), np.array(us)
+
+
+def pid_law(h):
+    ef = math.exp(-GAINS["N"] * h)
+    kp, ki, kd, nf = GAINS["Kp"], GAINS["Ki"], GAINS["Kd"], GAINS["N"]
+
+    def step(s, r, y):
+        e = r - y
+        u = kp * e + ki * s[0] + kd * nf * (e - s[1])
+        return u, (s[0] + h * e, ef * s[1] + (1 - ef) * e)
+
+    return {"init": lambda x0: (x0 / ki, 0.0), "step": step, "advance": None}
+
+
+def sampled_law(kp=0.5, bias=20.0):
+    return {"init": lambda x0: None, "step": lambda s, r, y: (bias + kp * (r - y), s),
+            "advance": lambda s, r, y: s}
+
+
+CASES = [  # (L, fS, fD): whole, fractional, zero and sub-step delays; sticky and linear valves
+    (2.5, 8.4, 3.524), (0.025, 8.4, 3.524), (0.0, 0.84, 0.3524), (0.35, 0.0, 0.0), (1.55, 4.2, 1.762),
+]
+
+
+@pytest.mark.parametrize("controller", ["pid", "sampled"])
+def test_engine_matches_stepwise_loop(controller):
+    h, n = 0.1, 6000
+    B = len(CASES)
+    gen = torch.Generator().manual_seed(3)
+    r = (40 + 40 * (torch.arange(n) // 1500 % 2)).to(torch.float64).expand(B, -1).clone()
+    d_in = 2.0 * torch.randn(B, n, generator=gen, dtype=torch.float64).repeat_interleave(1, 1)
+    d_in = d_in[:, ::10].repeat_interleave(10, 1)  # held at 1 Hz
+    d_out = 0.5 * torch.randn(B, n, generator=gen, dtype=torch.float64)
+    Ls, fSs, fDs = (torch.tensor(v, dtype=torch.float64) for v in zip(*CASES, strict=True))
+    plant = Plant.build("foptd", K, T, Ls, fSs, fDs, h, B)
+    if controller == "pid":
+        ctrl, every, law = PID(dt=h, **GAINS), 1, pid_law(h)
+    else:
+        ctrl, every, law = SampledP(dt=1.0), 10, sampled_law()
+    eng = LoopEngine(plant, ctrl, h)
+    y0 = torch.full((B,), 30.0, dtype=torch.float64)
+    eng.reset(y0, r[:, 0])
+    # Two calls, to cross a call boundary mid-hold.
+    recs = [eng.run(r[:, :2345], d_in[:, :2345], d_out[:, :2345]),
+            eng.run(r[:, 2345:], d_in[:, 2345:], d_out[:, 2345:])]
+    y = torch.cat([rc.y for rc in recs], 1).numpy()
+    x = torch.cat([rc.x for rc in recs], 1).numpy()
+    for b, (L, fS, fD) in enumerate(CASES):
+        ys, xs, _ = naive_loop(h, L, fS, fD, r[b].numpy(), d_in[b].numpy(), d_out[b].numpy(), 30.0, law, every)
+        np.testing.assert_allclose(y[b], ys, rtol=0, atol=1e-9 * 100, err_msg=f"case {CASES[b]}")
+        np.testing.assert_allclose(x[b], xs, rtol=0, atol=1e-9 * 100, err_msg=f"case {CASES[b]}")
+
+
+def test_partial_reset_leaves_others_untouched():
+    h, B = 0.1, 3
+    plant = Plant.build("foptd", K, T, 2.5, 8.4, 3.524, h, B)
+    eng = LoopEngine(plant, PID(dt=h, **GAINS), h)
+    eng.reset(torch.full((B,), 20.0), torch.full((B,), 60.0))
+    eng.run(torch.full((B, 300), 60.0, dtype=torch.float64))
+    before = (eng.z.clone(), eng.x.clone(), eng.c.clone(), eng.hist.clone())
+    eng.reset(torch.full((B,), 70.0), torch.full((B,), 70.0), mask=torch.tensor([False, True, False]))
+    for a, b in zip(before, (eng.z, eng.x, eng.c, eng.hist), strict=True):
+        torch.testing.assert_close(a[[0, 2]], b[[0, 2]])
+    np.testing.assert_allclose(float(eng.y_now()[1]), 70.0, rtol=1e-12)
+
+
+def test_nan_command_is_a_clear_error():
+    class Broken(SampledP):
+        def output(self, c, r_seen, y_meas):
+            return torch.where(r_seen > 50, torch.nan, 10.0 + 0 * r_seen)
+
+    h = 0.1
+    eng = LoopEngine(Plant.build("foptd", K, T, 2.5, 8.4, 3.524, h, 1), Broken(dt=h), h)
+    eng.reset(torch.tensor([10.0]), torch.tensor([10.0]))
+    r = torch.cat([torch.full((1, 30), 40.0), torch.full((1, 30), 60.0)], 1).to(torch.float64)
+    with pytest.raises(FloatingPointError, match=r"NaN in the loop.*step 30 \(t = 3.000 s\)"):
+        eng.run(r)
+
+
+@pytest.mark.parametrize(("period", "h"), [(1.0, 0.3), (0.05, 0.1), (0.0, 0.1)])
+def test_sample_time_must_be_multiple(period, h):
+    with pytest.raises(ValueError, match=r"controller.dt = .* must be a positive whole multiple of sim.dt"):
+        steps_per(period, h)
