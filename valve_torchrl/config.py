@@ -18,7 +18,9 @@ from omegaconf import DictConfig, OmegaConf
 __all__ = [
     "CONF_DIR",
     "ConfigError",
+    "EnvConfig",
     "EvaluateConfig",
+    "RewardConfig",
     "check_multiple",
     "controller_option",
     "register",
@@ -154,6 +156,40 @@ class CapaciConfig(PIDConfig):
     release_tol: float = 2.0  # return to PID when |r change| or |e| exceeds this
 
 
+@dataclass
+class RewardConfig:
+    """Reward family (SPEC section 2) and its TorchRL scaling transform.
+
+    ``discrete``: 10 if ``|e| < delta`` else -1; ``hybrid``: ``1/(|e| + lam)`` (max 10 at
+    ``lam = 0.1``); ``continuous`` (reading): the dense cost ``-|e| / e_scale``. All three give
+    ``penalty`` and end the episode when ``y <= 0`` or ``y > max_flow``.
+    """
+
+    name: str = "hybrid"
+    kind: str = "hybrid"
+    delta: float = 1.0  # flow units
+    lam: float = 0.1  # flow units
+    e_scale: float = 10.0  # flow units
+    penalty: float = -100.0
+    max_flow: float = 200.0  # reading: the paper's Max_Flow is not given
+    scale: float = 1.0  # RewardScaling(scale=...) after the env
+    clip: list[float] | None = None  # RewardClipping(low, high) instead, e.g. [0, 1]
+
+
+@dataclass
+class EnvConfig:
+    """The training env (``envs.ValveEnv`` + ``envs.make_env``)."""
+
+    num_envs: int = 1  # parallel envs in one batched ValveEnv
+    episode_steps: int = 150  # Tf = 150 s at agent.dt = 1 s
+    reference_base: float = 20.0  # reset draws base + randint(1..reference_high) + U(0, 1)
+    reference_high: int = 80
+    # Fixed ObservationNorm of (y, e, int e), from the physics (see envs/transforms.py).
+    obs_loc: list[float] = field(default_factory=lambda: [60.0, 0.0, 0.0])
+    obs_scale: list[float] = field(default_factory=lambda: [25.0, 25.0, 1000.0])
+    device: str = "cpu"
+
+
 CONTROLLER_SCHEMAS = {
     "pid": PIDConfig, "open_loop": OpenLoopConfig, "policy": PolicyControllerConfig,
     "capaci": CapaciConfig,
@@ -238,6 +274,27 @@ def validate_noise(noise: NoiseConfig, sim_dt: float) -> None:
         max_dt = 0.2 / v.f_max_hz
         _require(sim_dt <= max_dt + 1e-12, "sim.dt", f"<= {max_dt:g} s so that {v.f_max_hz:g} Hz "
                  "vibration is represented (5 samples a period)", sim_dt)
+
+
+def validate_reward(reward: RewardConfig) -> None:
+    kinds = ("discrete", "continuous", "hybrid")
+    _require(reward.kind in kinds, "reward.kind", f"one of {kinds}", reward.kind)
+    _require(reward.delta > 0, "reward.delta", "> 0", reward.delta)
+    _require(reward.lam > 0, "reward.lam", "> 0", reward.lam)
+    _require(reward.e_scale > 0, "reward.e_scale", "> 0", reward.e_scale)
+    _require(reward.max_flow > 0, "reward.max_flow", "> 0", reward.max_flow)
+    _require(reward.scale > 0, "reward.scale", "> 0", reward.scale)
+    _require(reward.clip is None or (len(reward.clip) == 2 and reward.clip[0] < reward.clip[1]),
+             "reward.clip", "null or [low, high] with low < high", reward.clip)
+
+
+def validate_env(env: EnvConfig, sim_dt: float, agent_dt: float) -> None:
+    check_multiple(agent_dt, sim_dt, "agent.dt")
+    _require(env.num_envs >= 1, "env.num_envs", ">= 1", env.num_envs)
+    _require(env.episode_steps >= 1, "env.episode_steps", ">= 1", env.episode_steps)
+    _require(env.reference_high >= 1, "env.reference_high", ">= 1", env.reference_high)
+    _require(len(env.obs_loc) == 3 and len(env.obs_scale) == 3 and min(env.obs_scale) > 0,
+             "env.obs_scale", "3 positive values (y, e, int e) with 3 obs_loc values", env.obs_scale)
 
 
 def validate_evaluate(cfg: EvaluateConfig) -> None:

@@ -1,0 +1,5 @@
+"""TorchRL environment of the valve loop and its transforms."""
+
+from valve_torchrl.envs.valve_env import ValveEnv, action_to_command, command_to_action
+
+__all__ = ["ValveEnv", "action_to_command", "command_to_action"]

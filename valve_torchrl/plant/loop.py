@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import torch
 
-from valve_torchrl.plant.lti import ContinuousLTI, DiscreteLTI, ScanPowers, discretize, lti_scan
+from valve_torchrl.plant.lti import ContinuousLTI, DiscreteLTI, ScanPowers, _apply, discretize, lti_scan
 from valve_torchrl.plant.process import process_model
 from valve_torchrl.plant.valve import slips, stiction_step
 
@@ -163,6 +163,8 @@ class LoopEngine:
         self.m_col = self.m[:, None]
         self.hist_len = int(self.m.max()) + 2
         self.Phi_T = proc.Phi.T.contiguous()
+        self._C_col = proc.C[:, None]  # (n, 1): y = z @ C as a plain multiply for n = 1
+        self._rel_cache: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
         if controller.prefilter is not None and not controller.sequential:
             pre = discretize(controller.prefilter, h, dtype=self.dtype, device=self.device)
             self.pre_Gamma = pre.Gamma0 + pre.Gamma1  # no delay: Gamma1 is zero
@@ -232,7 +234,7 @@ class LoopEngine:
         rec = LoopRecord(*(torch.empty(B, K, dtype=self.dtype, device=self.device) for _ in range(4)))
         done = 0
         while done < K:
-            n_chunk = min(self._chunk, K - done)
+            n_chunk = min(self._plan(), K - done)
             sl = slice(done, done + n_chunk)
             accepted = self._chunk_step(
                 r_seen[:, sl],
@@ -241,18 +243,32 @@ class LoopEngine:
                 rec, done,
             )
             done += accepted
-            # Grow while the valve sticks; after a slip, restart near the stretch just seen.
-            if accepted == n_chunk:
-                self._chunk = min(self.max_chunk, 2 * self._chunk)
-            else:
-                self._chunk = max(1, min(self.max_chunk, accepted))
+            if self.every == 1:  # grow while the valve sticks; after a slip, restart near it
+                full = accepted == n_chunk
+                self._chunk = min(self.max_chunk, 2 * self._chunk) if full else max(1, accepted)
         return rec
+
+    def _plan(self) -> int:
+        """Length of the next speculative chunk.
+
+        A sampled controller changes its command at sample instants, where the valve most likely
+        slips: that step goes alone, and the rest of the hold, where the command is constant,
+        goes as one chunk. A controller that acts every step grows its chunks while the valve
+        sticks (``run``).
+        """
+        if self.every == 1:
+            return self._chunk
+        phase = self.n % self.every
+        return 1 if phase == 0 else min(self.max_chunk, self.every - phase)
 
     def _delayed_inputs(self, K: int) -> torch.Tensor:
         """Valve positions ``x[n+j-m-1]`` for ``j = 0..K``, speculating a stuck valve, ``(B, K+1)``."""
-        rel = torch.arange(K + 1, device=self.device) - 1 - self.m_col  # offset from n, (B, K+1)
-        past = self.hist.gather(1, torch.remainder(self.ptr + rel, self.hist_len))
-        return torch.where(rel < 0, past, self.x[:, None])
+        if K not in self._rel_cache:  # offsets from n, (B, K+1), and which reach into the past
+            rel = torch.arange(K + 1, device=self.device) - 1 - self.m_col
+            self._rel_cache[K] = (rel, rel < 0)
+        rel, in_past = self._rel_cache[K]
+        past = self.hist.gather(1, torch.remainder(rel + self.ptr, self.hist_len))
+        return torch.where(in_past, past, self.x[:, None])
 
     def _chunk_step(self, r_seen, d_in, d_out, rec: LoopRecord, offset: int) -> int:
         """Speculate a stuck valve over the chunk, commit up to the first slip; returns steps done."""
@@ -263,7 +279,7 @@ class LoopEngine:
         v = xa[..., None] * proc.Gamma0[:, None, :] + xb[..., None] * proc.Gamma1[:, None, :]
         Z = lti_scan(self.proc_powers, self.z, v)  # z[n+1 .. n+K]
         Z_now = torch.cat([self.z[:, None], Z[:, :-1]], 1)  # z[n .. n+K-1]
-        y_true = Z_now @ proc.C
+        y_true = _apply(Z_now, self._C_col)[..., 0]
         y_meas = y_true if d_out is None else y_true + d_out
         ctrl = self.controller
 
@@ -291,7 +307,7 @@ class LoopEngine:
 
         # The process update of step k sees x[n+k-m]: the new position when m == 0.
         xa_k = torch.where(self.m == 0, x_new, xa[:, k])
-        self.z = Z_now[:, k] @ self.Phi_T + xa_k[:, None] * proc.Gamma0 + xb[:, k, None] * proc.Gamma1
+        self.z = _apply(Z_now[:, k], self.Phi_T) + xa_k[:, None] * proc.Gamma0 + xb[:, k, None] * proc.Gamma1
 
         n_acc = k + 1
         out = slice(offset, offset + n_acc)
@@ -308,27 +324,25 @@ class LoopEngine:
         return n_acc
 
     def _outputs(self, C_now, r_seen, y_meas) -> torch.Tensor:
-        """Commands over the chunk: the output map at sample instants, held in between."""
-        K = r_seen.shape[1]
-        if self.every == 1:
+        """Commands over the chunk: the output map at sample instants, held in between.
+
+        ``_plan`` never lets a chunk of a sampled controller cross a sample instant: it is either
+        the instant alone or a stretch of the hold.
+        """
+        if self.every == 1 or self.n % self.every == 0:
             return self.controller.output(C_now, r_seen, y_meas)
-        first = (-self.n) % self.every  # first sample instant in the chunk
-        js = list(range(first, K, self.every))
-        if not js:
-            return self.u[:, None].expand(-1, K)
-        u_s = self.controller.output(C_now[:, js], r_seen[:, js], y_meas[:, js])  # (B, S)
-        # Sample count at or before each j; 0 means "before the first sample": keep the held u.
-        count = torch.div(torch.arange(K, device=self.device) - first, self.every, rounding_mode="floor") + 1
-        table = torch.cat([self.u[:, None], u_s], 1)
-        return table[:, count.clamp(min=0)]
+        return self.u[:, None].expand_as(r_seen)
 
     def _push_history(self, n_acc: int, x_new: torch.Tensor) -> None:
         """Record ``x`` for the committed steps: stuck for all but the last, then ``x_new``."""
         D = self.hist_len
-        if n_acc - 1 >= D:  # the stuck stretch covers the whole ring
-            self.hist[:] = self.x[:, None]
-        elif n_acc > 1:
-            idx = torch.remainder(self.ptr + torch.arange(n_acc - 1, device=self.device), D)
-            self.hist[:, idx] = self.x[:, None]
+        stuck = min(n_acc - 1, D)
+        start = (self.ptr + n_acc - 1 - stuck) % D  # only the last D positions survive
+        # Plain slices (at most two, around the ring's end): advanced-index writes are far slower.
+        first = min(stuck, D - start)
+        if first:
+            self.hist[:, start : start + first] = self.x[:, None]
+        if stuck > first:
+            self.hist[:, : stuck - first] = self.x[:, None]
         self.hist[:, (self.ptr + n_acc - 1) % D] = x_new
         self.ptr = (self.ptr + n_acc) % D

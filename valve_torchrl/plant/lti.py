@@ -207,21 +207,28 @@ def discretize(
     )
 
 
+def _apply(z: torch.Tensor, m_T: torch.Tensor) -> torch.Tensor:
+    """``z @ m_T`` over the last dim; a plain multiply for 1-state models (no bmm call)."""
+    return z * m_T[0, 0] if m_T.shape == (1, 1) else z @ m_T
+
+
 class ScanPowers:
     """Cached powers ``Phi^j`` for ``lti_scan`` (shared by every chunk of one simulation)."""
 
     def __init__(self, Phi: torch.Tensor, max_len: int):
         self.max_len = max_len
         n = Phi.shape[-1]
+        self.Phi_T = Phi.T.contiguous()
+        self.is_identity = bool(torch.equal(Phi, torch.eye(n, dtype=Phi.dtype, device=Phi.device)))
         powers = [torch.eye(n, dtype=Phi.dtype, device=Phi.device)]
         # Repeated multiplication, not matrix_power per entry: the chunk needs all of them.
         for _ in range(max_len):
             powers.append(powers[-1] @ Phi)
         self.powers = torch.stack(powers)  # (max_len+1, n, n)
-        self.doubling = [
-            self.powers[1 << lvl].T.contiguous() for lvl in range(max(1, math.ceil(math.log2(max(max_len, 2)))))
-            if (1 << lvl) <= max_len
-        ]
+        self.powers_T = self.powers.transpose(-1, -2).contiguous()
+        self.scalar_powers = self.powers[:, 0, 0].contiguous() if n == 1 else None
+        n_levels = max(1, math.ceil(math.log2(max(max_len, 2))))
+        self.doubling = [self.powers_T[1 << lvl] for lvl in range(n_levels) if (1 << lvl) <= max_len]
 
 
 def lti_scan(powers: ScanPowers, z0: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -243,7 +250,9 @@ def lti_scan(powers: ScanPowers, z0: torch.Tensor, v: torch.Tensor) -> torch.Ten
     """
     K = v.shape[1]
     if K == 1:  # the common case when the valve slips every step: skip the scan machinery
-        return (z0 @ powers.doubling[0] + v[:, 0])[:, None]
+        return (_apply(z0, powers.Phi_T) + v[:, 0])[:, None]
+    if powers.is_identity:  # an integrator: the scan is a running sum
+        return z0[:, None] + v.cumsum(1)
     acc = v.clone()
     # Hillis-Steele doubling: after level l, acc[j] sums the last 2^(l+1) inputs, each pushed
     # through the right power of Phi. The right-hand side is materialised before the in-place add,
@@ -252,9 +261,10 @@ def lti_scan(powers: ScanPowers, z0: torch.Tensor, v: torch.Tensor) -> torch.Ten
         s = 1 << lvl
         if s >= K:
             break
-        acc[:, s:] += acc[:, :-s] @ p_T
-    free = torch.einsum("kij,bj->bki", powers.powers[1 : K + 1], z0)
-    return acc + free
+        acc[:, s:] += _apply(acc[:, :-s], p_T)
+    if powers.scalar_powers is not None:
+        return acc + z0[:, None] * powers.scalar_powers[1 : K + 1, None]
+    return acc + torch.einsum("kij,bj->bki", powers.powers[1 : K + 1], z0)
 
 
 def tf_to_numpy(sys: ContinuousLTI):

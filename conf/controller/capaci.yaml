@@ -1,0 +1,23 @@
+# The paper's PID plus di Capaci & Scali's two-move stiction compensation once the loop is at rest
+# (valve_torchrl/controllers/capaci.py documents the readings: rest detection, hold, release).
+name: capaci
+kind: capaci
+# PID part: the paper's auto-tuned gains, run every simulator step (as controller=pid)
+Kp: 0.3631
+Ki: 0.0045
+Kd: -1.72
+N: 0.0114
+dt: ${sim.dt}
+saturate: false
+anti_windup: true
+u_min: 0.0
+u_max: 100.0
+# Compensator
+fS_hat: 8.4          # static-friction estimate, % (nominal valve: exact)
+fD_hat: 3.524        # dynamic-friction estimate, %
+k_hat: 3.8163        # process-gain estimate, flow per %: x_ss_hat = r_seen / k_hat (set 1 for Gp)
+a: 1.5               # first move = a * fS_hat, a > 1
+rest_window_s: 20.0  # at rest: the flow moved less than rest_tol over this window (multiple of dt)
+rest_tol: 0.05       # flow units
+e_tol: 0.5           # compensate only if |e| > e_tol at rest, flow units
+release_tol: 2.0     # hold until |r change| > release_tol or |e| > |e at compensation| + release_tol

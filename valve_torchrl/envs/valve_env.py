@@ -1,0 +1,230 @@
+"""``ValveEnv``: the valve loop as a batched TorchRL environment, on the shared loop engine.
+
+Each agent step holds the valve command for ``agent_dt / sim_dt`` simulator steps of the same
+``LoopEngine`` the evaluation uses (no second copy of the physics), then observes
+
+    observation = (y, e, int e)   flow, error against the reference the agent sees, and the error
+                                  integral run every simulator step (physical units)
+
+exactly as ``controllers.PolicyController`` computes them at evaluation time. The action is a tanh
+output ``a`` in [-1, 1], mapped affinely to ``u = 50 (a + 1)`` % open; actions outside [-1, 1] are
+clipped, a NaN action is an error.
+
+At reset (all envs, or those in the ``_reset`` mask) the reference and the initial flow are drawn
+independently as the author's reset function does, ``20 + randint(1..80) + U(0, 1)``, and the loop
+starts at rest at that flow. Each env may have its own delay and friction (several grades in one
+batch); they, the reference and the valve position are in the tensordict, so rollouts describe
+themselves. Seeding uses a private ``torch.Generator``, never the global RNG.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from valve_torchrl.config import RewardConfig
+from valve_torchrl.controllers.base import HeldCommand
+from valve_torchrl.envs.rewards import reward
+from valve_torchrl.plant.loop import LoopEngine, Plant, steps_per
+from valve_torchrl.plant.signals import Disturbances, random_levels
+
+__all__ = ["NOMINAL", "ValveEnv", "action_to_command", "command_to_action"]
+
+NOMINAL = {"k": 3.8163, "T": 156.46, "L": 2.5, "f_s": 8.4, "f_d": 3.524}
+
+
+def action_to_command(a: torch.Tensor) -> torch.Tensor:
+    """Normalised action in [-1, 1] to valve command in % (affine)."""
+    return 50.0 * (a + 1.0)
+
+
+def command_to_action(u: torch.Tensor) -> torch.Tensor:
+    return u / 50.0 - 1.0
+
+
+class ValveEnv(EnvBase):
+    """Batched valve loop (see module docstring).
+
+    Parameters
+    ----------
+    batch_size : sequence of int
+        ``(B,)``, ``B >= 1``.
+    L, f_s, f_d, k : float or sequence of B floats
+        Delay (s), static and dynamic friction (%), process gain; per env if sequences.
+    T : float
+        Process time constant, s (shared).
+    plant_kind : str
+        ``foptd`` | ``perturbation`` | ``foptd_perturbed``.
+    sim_dt, agent_dt : float
+        Simulator step and agent sample time, s; ``agent_dt`` a multiple of ``sim_dt``.
+    episode_steps : int
+        Agent steps per episode (truncation), 150 = the paper's Tf of 150 s.
+    reward_cfg : RewardConfig, optional
+        Reward family; the default is the hybrid reward.
+    disturbances : Disturbances, optional
+        Noise placements (``noise=`` group), drawn per episode from the env's generator.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        batch_size: Sequence[int] = (1,),
+        *,
+        L=NOMINAL["L"],
+        f_s=NOMINAL["f_s"],
+        f_d=NOMINAL["f_d"],
+        k=NOMINAL["k"],
+        T: float = NOMINAL["T"],
+        plant_kind: str = "foptd",
+        sim_dt: float = 0.1,
+        agent_dt: float = 1.0,
+        episode_steps: int = 150,
+        reward_cfg: RewardConfig | None = None,
+        disturbances: Disturbances | None = None,
+        reference_base: float = 20.0,
+        reference_high: int = 80,
+        device: torch.device | str | None = "cpu",
+        seed: int | None = None,
+    ):
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) != 1 or batch_size[0] < 1:
+            raise ValueError(f"batch_size must be (B,) with B >= 1, got {tuple(batch_size)}")
+        super().__init__(device=device, batch_size=batch_size)
+        B = batch_size[0]
+        for key, value in (("L", L), ("f_s", f_s), ("f_d", f_d), ("k", k)):
+            v = torch.as_tensor(value, dtype=torch.float64)
+            if v.numel() not in (1, B):
+                raise ValueError(f"{key} must be a scalar or have one value per env (B = {B}), got {v.numel()}")
+            if torch.isnan(v).any() or (key != "k" and (v < 0).any()) or (key == "k" and (v <= 0).any()):
+                raise ValueError(f"{key} must be {'> 0' if key == 'k' else '>= 0'} (got {v.tolist()})")
+        if (torch.as_tensor(f_d) > torch.as_tensor(f_s)).any():
+            raise ValueError(f"f_d must be <= f_s (got f_s={f_s}, f_d={f_d})")
+        if not T > 0:
+            raise ValueError(f"T must be > 0 s, got {T}")
+        self.sim_dt, self.agent_dt = float(sim_dt), float(agent_dt)
+        self.substeps = steps_per(agent_dt, sim_dt, "agent.dt")
+        self.episode_steps = int(episode_steps)
+        self.reward_cfg = reward_cfg or RewardConfig()
+        self.disturbances = disturbances or Disturbances()
+        self.reference_base, self.reference_high = float(reference_base), int(reference_high)
+        self.plant = Plant.build(plant_kind, k, T, L, f_s, f_d, sim_dt, B, device=self.device)
+        self.params = torch.stack(
+            [torch.as_tensor(v, dtype=torch.float64).expand(B) for v in (L, f_s, f_d)], -1
+        ).to(self.device, torch.float32)
+        self.command = HeldCommand(agent_dt)
+        self.engine = LoopEngine(self.plant, self.command, sim_dt, max_chunk=self.substeps)
+        n_noise = self.episode_steps * self.substeps + 1
+        self._noise_len = n_noise
+        self._drawn: dict[str, torch.Tensor] = {}
+        self.reference = torch.zeros(B, dtype=torch.float64, device=self.device)
+        self.t_step = torch.zeros(B, dtype=torch.int64, device=self.device)  # agent steps this episode
+        self._make_spec()
+        self._set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_spec(self) -> None:
+        B = self.batch_size
+        f32 = torch.float32
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(*B, 3), dtype=f32, device=self.device),
+            reference=Unbounded(shape=(*B, 1), dtype=f32, device=self.device),
+            valve_position=Bounded(0.0, 100.0, shape=(*B, 1), dtype=f32, device=self.device),
+            plant_params=Unbounded(shape=(*B, 3), dtype=f32, device=self.device),  # L, fS, fD
+            shape=B,
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=(*B, 1), dtype=f32, device=self.device)
+        self.reward_spec = Unbounded(shape=(*B, 1), dtype=f32, device=self.device)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=self.device),
+            terminated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=self.device),
+            truncated=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=self.device),
+            shape=B,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        rng = torch.Generator(device=self.device)
+        rng.manual_seed(int(seed) if seed is not None else int(torch.empty((), dtype=torch.int64).random_()))
+        self.rng = rng
+
+    # ------------------------------------------------------------------ signals
+    def _disturbance_at(self, offset: int, K: int):
+        steps = self.t_step[:, None] * self.substeps + offset + torch.arange(K, device=self.device)
+        if not self._drawn:
+            return None, None, None
+        return self.disturbances.at(self._drawn, steps, self.sim_dt)
+
+    def _observe(self) -> TensorDict:
+        """Observation at the current sample instant (what the agent sees)."""
+        d_ref, _, d_out = self._disturbance_at(0, 1)
+        y = self.engine.y_now() + (0.0 if d_out is None else d_out[:, 0])
+        r_seen = self.reference + (0.0 if d_ref is None else d_ref[:, 0])
+        e = r_seen - y
+        obs = torch.stack([y, e, self.engine.c[:, 0]], -1)
+        self._last_y, self._last_e = y, e
+        return TensorDict(
+            {
+                "observation": obs.to(torch.float32),
+                "reference": self.reference[:, None].to(torch.float32),
+                "valve_position": self.engine.x[:, None].to(torch.float32),
+                "plant_params": self.params,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ reset / step
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        B = self.batch_size[0]
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(B).to(self.device)
+        n_new = B if mask is None else int(mask.sum())
+        kw = dict(base=self.reference_base, high=self.reference_high, device=self.device)
+        ref = random_levels(self.rng, n_new, **kw)
+        y0 = random_levels(self.rng, n_new, **kw)
+        drawn = self.disturbances.draw(self.rng, n_new, self._noise_len, self.sim_dt, device=self.device)
+        if mask is None:
+            self.reference, self.t_step = ref, torch.zeros_like(self.t_step)
+            self._drawn = drawn
+            self.engine.reset(y0, ref)
+        else:
+            self.reference = self.reference.masked_scatter(mask, ref)
+            self.t_step = torch.where(mask, 0, self.t_step)
+            for key, v in drawn.items():
+                self._drawn[key][mask] = v
+            full_y0 = torch.zeros(B, dtype=torch.float64, device=self.device).masked_scatter(mask, y0)
+            self.engine.reset(full_y0, self.reference, mask=mask)
+        out = self._observe()
+        false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
+        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(self.batch_size[0])
+        if torch.isnan(action).any():
+            raise FloatingPointError(f"action: NaN in envs {torch.isnan(action).nonzero().flatten().tolist()}")
+        # Out-of-range actions are clipped to the spec's [-1, 1], i.e. the valve's [0, 100] %.
+        self.command.command = action_to_command(action.clamp(-1.0, 1.0).to(torch.float64))
+        K = self.substeps
+        d_ref, d_in, d_out = self._disturbance_at(0, K)
+        r_seen = self.reference[:, None].expand(-1, K)
+        if d_ref is not None:
+            r_seen = r_seen + d_ref
+        self.engine.run(r_seen, d_in, d_out)
+        self.t_step = self.t_step + 1
+        out = self._observe()
+        r, out_of_range = reward(self.reward_cfg, self._last_y, self._last_e)
+        terminated = out_of_range[:, None]
+        truncated = (self.t_step >= self.episode_steps)[:, None] & ~terminated
+        out.update({
+            "reward": r[:, None].to(torch.float32),
+            "done": terminated | truncated,
+            "terminated": terminated,
+            "truncated": truncated,
+        })
+        return out
