@@ -21,6 +21,7 @@ __all__ = [
     "EnvConfig",
     "EvaluateConfig",
     "RewardConfig",
+    "TrainConfig",
     "check_multiple",
     "controller_option",
     "register",
@@ -60,6 +61,7 @@ class GradeConfig:
     name: str = "VI"
     L: float = 2.5  # s
     friction: float = 1.0  # fS, fD as a fraction of 8.40, 3.524
+    episodes: int = 2000  # the paper's training budget for this stage
 
 
 @dataclass
@@ -190,6 +192,107 @@ class EnvConfig:
     device: str = "cpu"
 
 
+@dataclass
+class ActorConfig:
+    hidden: list[int] = field(default_factory=lambda: [3])  # the paper: FC(3) -> tanh -> FC(1) -> tanh
+    activation: str = "tanh"
+
+
+@dataclass
+class CriticConfig:
+    state_cells: list[int] = field(default_factory=lambda: [50, 25])
+    action_cells: int = 25
+
+
+@dataclass
+class AgentConfig:
+    """DDPG settings (the paper's table by default, ``agent=ddpg_paper``)."""
+
+    name: str = "ddpg_paper"
+    dt: float = 1.0  # agent sample time Ts, s
+    actor: ActorConfig = field(default_factory=ActorConfig)
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    gamma: float = 0.9
+    batch_size: int = 64
+    lr_actor: float = 1e-4
+    lr_critic: float = 1e-3
+    tau: float = 1e-3
+    buffer_size: int = 1_000_000
+    grad_clip: float = 1.0  # gradient-norm clipping, per network
+    utd: float = 0.25  # gradient updates per collected frame
+    warmup_frames: int = 0  # random-action frames before the policy acts (MATLAB: none)
+    compile: bool = True  # torch.compile the loss forward and backward
+
+
+@dataclass
+class ExplorationConfig:
+    """MATLAB-form exploration noise (SPEC section 2)."""
+
+    name: str = "ou"
+    kind: str = "ou"  # ou | gaussian
+    sigma_pct: float = 1.5  # sigma_0 in valve-% units (0.03 in action units)
+    theta: float = 0.15  # OU mean reversion, 1/s
+    decay: float = 1e-5  # sigma_{k+1} = sigma_k (1 - decay), per agent step
+
+
+@dataclass
+class LoggerConfig:
+    name: str = "csv"
+    kind: str = "csv"  # csv | wandb | none
+    project: str = "valve_torchrl"
+
+
+@dataclass
+class StageConfig:
+    grade: str = "VI"  # a grade option name (conf/grade/<name>.yaml)
+    episodes: int = 2000
+    promote_at: float | None = None  # end the stage early at this 50-episode mean return
+
+
+@dataclass
+class CurriculumConfig:
+    """Stages trained in order, each warm-started from the previous stage's checkpoint.
+
+    ``stages: null`` trains the single stage ``grade=`` for ``grade.episodes``.
+    """
+
+    name: str = "single"
+    stages: list[StageConfig] | None = None
+    budget_scale: float = 1.0  # scales every stage's episodes (quick runs)
+    carry_replay: bool = False  # keep the replay buffer across stages (MATLAB starts it fresh)
+    promote_window: int = 50  # episodes in the promotion rule's running mean
+
+
+@dataclass
+class TrainLoopConfig:
+    episodes: int | None = None  # None: the stage's budget
+    checkpoint_every: int = 100  # episodes
+    validate_every: int = 50  # episodes
+    validation_y0: float = 30.0  # the fixed validation scenario: a step on the stage's plant
+    validation_r: float = 70.0
+    validation_duration: float = 300.0  # s
+    progress: bool = True  # tqdm bar
+
+
+@dataclass
+class TrainConfig:
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    valve: ValveConfig = field(default_factory=ValveConfig)
+    grade: GradeConfig = field(default_factory=GradeConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    train: TrainLoopConfig = field(default_factory=TrainLoopConfig)
+    seed: int = 0
+    resume: bool = False
+    init_from: str | None = None  # warm start from another stage's checkpoint.pt
+
+
 CONTROLLER_SCHEMAS = {
     "pid": PIDConfig, "open_loop": OpenLoopConfig, "policy": PolicyControllerConfig,
     "capaci": CapaciConfig,
@@ -225,6 +328,7 @@ def register() -> None:
         OmegaConf.register_new_resolver("mul", _mul)
     cs = ConfigStore.instance()
     cs.store(name="base_evaluate", node=EvaluateConfig)
+    cs.store(name="base_train", node=TrainConfig)
 
 
 register()
@@ -295,6 +399,48 @@ def validate_env(env: EnvConfig, sim_dt: float, agent_dt: float) -> None:
     _require(env.reference_high >= 1, "env.reference_high", ">= 1", env.reference_high)
     _require(len(env.obs_loc) == 3 and len(env.obs_scale) == 3 and min(env.obs_scale) > 0,
              "env.obs_scale", "3 positive values (y, e, int e) with 3 obs_loc values", env.obs_scale)
+
+
+def validate_agent(agent: AgentConfig, exploration: ExplorationConfig) -> None:
+    for key in ("gamma",):
+        _require(0 <= getattr(agent, key) < 1, f"agent.{key}", "in [0, 1)", getattr(agent, key))
+    _require(0 < agent.tau <= 1, "agent.tau", "in (0, 1]", agent.tau)
+    for key in ("batch_size", "buffer_size"):
+        _require(getattr(agent, key) >= 1, f"agent.{key}", ">= 1", getattr(agent, key))
+    for key in ("lr_actor", "lr_critic", "grad_clip", "utd"):
+        _require(getattr(agent, key) > 0, f"agent.{key}", "> 0", getattr(agent, key))
+    _require(agent.warmup_frames >= 0, "agent.warmup_frames", ">= 0", agent.warmup_frames)
+    _require(len(agent.actor.hidden) >= 1 and min(agent.actor.hidden) >= 1, "agent.actor.hidden",
+             "a non-empty list of widths >= 1", agent.actor.hidden)
+    _require(exploration.kind in ("ou", "gaussian"), "exploration.kind", "'ou' or 'gaussian'", exploration.kind)
+    _require(exploration.sigma_pct >= 0, "exploration.sigma_pct", ">= 0 (% of travel)", exploration.sigma_pct)
+    _require(0 <= exploration.decay < 1, "exploration.decay", "in [0, 1)", exploration.decay)
+    _require(exploration.theta >= 0, "exploration.theta", ">= 0", exploration.theta)
+
+
+def validate_train(cfg: TrainConfig) -> None:
+    """Every check of a training config that needs no file; raises ``ConfigError``."""
+    validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
+    validate_noise(cfg.noise, cfg.sim.dt)
+    validate_reward(cfg.reward)
+    validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)
+    validate_agent(cfg.agent, cfg.exploration)
+    _require(cfg.logger.kind in ("csv", "wandb", "none"), "logger.kind", "csv | wandb | none", cfg.logger.kind)
+    t = cfg.train
+    _require(t.episodes is None or t.episodes >= 1, "train.episodes", ">= 1 or null", t.episodes)
+    _require(t.checkpoint_every >= 1, "train.checkpoint_every", ">= 1 episode", t.checkpoint_every)
+    _require(t.validate_every >= 1, "train.validate_every", ">= 1 episode", t.validate_every)
+    _require(cfg.curriculum.budget_scale > 0, "curriculum.budget_scale", "> 0", cfg.curriculum.budget_scale)
+    _require(cfg.curriculum.promote_window >= 1, "curriculum.promote_window", ">= 1", cfg.curriculum.promote_window)
+
+
+def grade_option(name: str) -> GradeConfig:
+    """``conf/grade/<name>.yaml`` as a ``GradeConfig``; a clear error listing options otherwise."""
+    path = CONF_DIR / "grade" / f"{name}.yaml"
+    if not path.is_file():
+        options = sorted(p.stem for p in (CONF_DIR / "grade").glob("*.yaml"))
+        raise ConfigError(f"curriculum.stages: unknown grade {name!r}; options are {options}")
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(GradeConfig), OmegaConf.load(path)))
 
 
 def validate_evaluate(cfg: EvaluateConfig) -> None:

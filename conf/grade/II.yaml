@@ -2,3 +2,4 @@
 name: II
 L: 0.5
 friction: 0.2
+episodes: 1000   # the paper's budget for this stage

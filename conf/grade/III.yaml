@@ -2,3 +2,4 @@
 name: III
 L: 1.5
 friction: 0.5
+episodes: 1000   # the paper's budget for this stage

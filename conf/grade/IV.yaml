@@ -2,3 +2,4 @@
 name: IV
 L: 1.5
 friction: 0.6666666666666666
+episodes: 1000   # the paper's budget for this stage

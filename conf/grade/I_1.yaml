@@ -2,3 +2,4 @@
 name: I_1
 L: 0.1
 friction: 0.1
+episodes: 930   # the paper's budget for this stage

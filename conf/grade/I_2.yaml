@@ -2,3 +2,4 @@
 name: I_2
 L: 0.1
 friction: 0.1
+episodes: 2000   # the paper's budget for this stage

@@ -2,3 +2,4 @@
 name: V
 L: 2.0
 friction: 0.6666666666666666
+episodes: 500   # the paper's budget for this stage

@@ -2,3 +2,4 @@
 name: VI
 L: 2.5
 friction: 1.0
+episodes: 2000   # the paper's budget for this stage

@@ -8,6 +8,7 @@ error integral run every simulator step (``ERROR_INTEGRATOR``), sampled every ``
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import torch
@@ -26,8 +27,11 @@ def load_policy(path: str | Path) -> torch.jit.ScriptModule:
     if not path.is_file():
         raise FileNotFoundError(f"policy: no policy file at {path}")
     try:
-        module = torch.jit.load(str(path), map_location="cpu")
-    except Exception as err:  # torch raises RuntimeError or zipfile errors for corrupt files
+        with warnings.catch_warnings():
+            # torch 2.13 deprecates TorchScript for torch.export; SPEC's policy.pt is TorchScript.
+            warnings.filterwarnings("ignore", message=".*torch.jit.load.*deprecated", category=DeprecationWarning)
+            module = torch.jit.load(str(path), map_location="cpu")
+    except (RuntimeError, ValueError, OSError) as err:  # corrupt or truncated archives
         raise ValueError(f"policy: {path} is not a readable TorchScript policy ({err})") from None
     probe = module(torch.zeros(1, 3))
     if tuple(probe.shape) != (1, 1):

@@ -1,0 +1,19 @@
+# The paper's DDPG (its hyperparameter table and the author's code).
+name: ddpg_paper
+dt: 1.0                 # agent sample time Ts, s
+actor:
+  hidden: [3]           # obs -> FC(3) -> tanh -> FC(1) -> tanh
+  activation: tanh
+critic:
+  state_cells: [50, 25] # state path FC(50) -> ReLU -> FC(25); action path FC(25); sum -> ReLU -> FC(1)
+  action_cells: 25
+gamma: 0.9
+batch_size: 64
+lr_actor: 1.0e-4
+lr_critic: 1.0e-3
+tau: 1.0e-3
+buffer_size: 1000000
+grad_clip: 1.0
+utd: 0.25               # updates per collected frame (MATLAB: 1; see README "Training budget")
+warmup_frames: 0
+compile: true

@@ -1,0 +1,11 @@
+# reading: a dense continuous cost -|e|/e_scale (the paper's 1/(e+lambda), read with |e|, is
+# its hybrid form); -100 and the episode ends out of range.
+name: continuous
+kind: continuous
+lam: 0.1
+delta: 1.0
+e_scale: 10.0
+penalty: -100.0
+max_flow: 200.0     # reading: the paper's Max_Flow is not given
+scale: 1.0          # RewardScaling transform; e.g. reward.scale=0.1
+clip: null          # RewardClipping transform instead, e.g. reward.clip=[0,1]

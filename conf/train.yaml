@@ -1,0 +1,47 @@
+# python -m valve_torchrl.train grade=I_1 agent=ddpg_paper seed=0     (one stage)
+# python -m valve_torchrl.train curriculum=graded                      (Graded Learning)
+defaults:
+  - base_train
+  - _self_
+  - plant: foptd
+  - grade: nominal
+  - noise: none
+  - reward: hybrid
+  - agent: ddpg_paper
+  - exploration: ou
+  - logger: csv
+  - curriculum: single
+
+valve:
+  fS: ${mul:8.4,${grade.friction}}
+  fD: ${mul:3.524,${grade.friction}}
+sim:
+  dt: 0.1
+env:
+  num_envs: 10          # parallel envs of one batched ValveEnv; episodes run in rounds of num_envs
+  episode_steps: 150    # Tf = 150 s
+  reference_base: 20.0
+  reference_high: 80
+  obs_loc: [60.0, 0.0, 0.0]
+  obs_scale: [25.0, 25.0, 1000.0]
+  device: cpu
+train:
+  episodes: null        # null: the stage's (grade's) budget
+  checkpoint_every: 100
+  validate_every: 50
+  validation_y0: 30.0
+  validation_r: 70.0
+  validation_duration: 300.0
+  progress: true
+seed: 0
+resume: false
+init_from: null
+
+hydra:
+  run:
+    dir: runs/train/${curriculum.name}_${grade.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/train-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${curriculum.name}_s${seed}
+  job:
+    chdir: false

@@ -1,0 +1,180 @@
+"""The paper's DDPG agent from TorchRL parts: actor, critic, loss, target updates, exploration.
+
+- Actor ``obs -> FC(3) -> tanh -> FC(1) -> tanh`` (``agent=ddpg_paper``): a ``TensorDictModule``
+  MLP ending in TorchRL's ``TanhModule``, which bounds it to the action spec [-1, 1].
+- Critic: state path ``FC(50) -> ReLU -> FC(25)``, action path ``FC(25)``, summed, ``ReLU ->
+  FC(1)`` (the paper's table and the author's code), as a ``ValueOperator``.
+- ``DDPGLoss`` with delayed (target) actor and critic and a TD(0) estimator at ``gamma``;
+  ``SoftUpdate`` at ``tau``.
+- Ornstein-Uhlenbeck exploration in MATLAB's form (``GeometricOU``).
+
+Factories take explicit arguments; every value comes from the ``agent=``/``exploration=`` YAML.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.modules import MLP, AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule, TanhModule, ValueOperator
+from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
+
+__all__ = [
+    "FusedSoftUpdate",
+    "GeometricGaussian",
+    "GeometricOU",
+    "TwoPathCritic",
+    "make_actor",
+    "make_critic",
+    "make_exploration",
+    "make_loss",
+]
+
+_ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+
+
+def _activation(name: str) -> type[nn.Module]:
+    if name not in _ACTIVATIONS:
+        raise ValueError(f"agent activation must be one of {sorted(_ACTIVATIONS)}, got {name!r}")
+    return _ACTIVATIONS[name]
+
+
+def make_actor(action_spec: TensorSpec, hidden: list[int], activation: str, obs_dim: int = 3) -> TensorDictSequential:
+    """Deterministic actor ``observation -> action`` in the spec's bounds.
+
+    Parameters
+    ----------
+    action_spec : TensorSpec
+        Bounded action spec, shape ``(..., 1)``.
+    hidden : list of int
+        Hidden widths; ``[3]`` with ``tanh`` is the paper's actor.
+    activation : str
+        Hidden activation (``tanh`` | ``relu`` | ``elu``).
+    """
+    mlp = MLP(in_features=obs_dim, out_features=action_spec.shape[-1], num_cells=list(hidden),
+              activation_class=_activation(activation))
+    body = TensorDictModule(mlp, in_keys=["observation"], out_keys=["action_preact"])
+    head = TanhModule(in_keys=["action_preact"], out_keys=["action"], spec=action_spec)
+    return TensorDictSequential(body, head)
+
+
+class TwoPathCritic(nn.Module):
+    """``Q(s, a) = FC(1)(ReLU(FC_s2(ReLU(FC_s1(s))) + FC_a(a)))`` (the paper's critic).
+
+    Shapes: ``observation (..., obs_dim)``, ``action (..., act_dim)`` -> ``(..., 1)``.
+    """
+
+    def __init__(self, obs_dim: int = 3, act_dim: int = 1, state_cells=(50, 25), action_cells: int = 25):
+        super().__init__()
+        if state_cells[-1] != action_cells:
+            raise ValueError(f"agent.critic: the paths are summed, so the state path's last width "
+                             f"({state_cells[-1]}) must equal action_cells ({action_cells})")
+        self.state_path = MLP(in_features=obs_dim, out_features=state_cells[-1], num_cells=list(state_cells[:-1]),
+                              activation_class=nn.ReLU)
+        self.action_path = nn.Linear(act_dim, action_cells)
+        self.head = nn.Sequential(nn.ReLU(), nn.Linear(action_cells, 1))
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.head(self.state_path(observation) + self.action_path(action))
+
+
+def make_critic(state_cells: list[int], action_cells: int, obs_dim: int = 3, act_dim: int = 1) -> ValueOperator:
+    """Critic ``(observation, action) -> state_action_value``."""
+    return ValueOperator(TwoPathCritic(obs_dim, act_dim, tuple(state_cells), action_cells),
+                         in_keys=["observation", "action"])
+
+
+def make_loss(actor, critic, gamma: float, tau: float) -> tuple[DDPGLoss, SoftUpdate]:
+    """``DDPGLoss`` (target actor and critic, TD(0) at ``gamma``) and its ``SoftUpdate(tau)``."""
+    loss = DDPGLoss(actor, critic, loss_function="l2", delay_actor=True, delay_value=True)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+    return loss, FusedSoftUpdate(loss, tau=tau)
+
+
+class FusedSoftUpdate(SoftUpdate):
+    """``SoftUpdate`` with one fused ``torch._foreach_lerp_`` over all targets.
+
+    TorchRL's ``SoftUpdate.step`` lerps each parameter in a Python loop (about 0.3 ms for the
+    paper's networks); the math here is the same, ``target <- target + tau (source - target)``,
+    in one call (about 0.02 ms).
+    """
+
+    _pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None
+
+    def step(self) -> None:
+        if self._pairs is None:
+            super().step()  # checks initialisation and materialises the targets once
+            keys = list(self._sources.keys(True, True))
+            sources = [self._sources.get(k).data for k in keys]
+            targets = [self._targets.get(f"target_{k}" if isinstance(k, str) else ("target_" + k[0], *k[1:])).data
+                       for k in keys]
+            self._pairs = (targets, sources)
+            return
+        torch._foreach_lerp_(self._pairs[0], self._pairs[1], 1.0 - self.eps)
+
+
+class _GeometricDecay:
+    """``step(frames)`` multiplies ``eps`` by ``(1 - decay)^frames``: MATLAB's variance decay.
+
+    TorchRL's exploration modules anneal ``eps`` linearly; MATLAB decays the noise scale
+    geometrically, ``sigma_{k+1} = sigma_k (1 - decay)``, once per agent step.
+    """
+
+    decay: float
+    _scale_name = "eps"  # the buffer that scales the added noise
+
+    @property
+    def noise_scale(self) -> torch.Tensor:
+        """Current multiplier of the initial noise scale, ``(1 - decay)^k``."""
+        return getattr(self, self._scale_name)
+
+    def step(self, frames: int = 1) -> None:
+        self.noise_scale.data.mul_((1.0 - self.decay) ** frames)
+
+    def half_life(self) -> float:
+        """Steps for the noise scale to halve, ``ln 0.5 / ln(1 - decay)``."""
+        return math.log(0.5) / math.log1p(-self.decay) if self.decay > 0 else math.inf
+
+
+class GeometricOU(_GeometricDecay, OrnsteinUhlenbeckProcessModule):
+    """Ornstein-Uhlenbeck noise in MATLAB's form on TorchRL's module.
+
+    ``n_{k+1} = n_k + theta (mu - n_k) Ts + sigma_0 sqrt(Ts) N(0, 1)`` with the added noise scaled
+    by ``eps_k = (1 - decay)^k``, so the effective ``sigma_k = sigma_0 (1 - decay)^k`` (the OU
+    state's own sigma is constant: TorchRL's internal linear sigma annealing is off).
+    """
+
+    def __init__(self, spec, sigma: float, theta: float, dt: float, decay: float, mu: float = 0.0):
+        super().__init__(spec, eps_init=1.0, eps_end=0.0, annealing_num_steps=1, theta=theta, mu=mu,
+                         sigma=sigma, dt=dt, sigma_min=None)
+        self.decay = float(decay)
+
+
+class GeometricGaussian(_GeometricDecay, AdditiveGaussianModule):
+    """Additive Gaussian noise ``sigma_0 (1 - decay)^k N(0, 1)`` (``exploration=gaussian``)."""
+
+    _scale_name = "sigma"  # AdditiveGaussianModule scales its N(mean, std) draw by ``sigma``
+
+    def __init__(self, spec, sigma: float, decay: float):
+        super().__init__(spec, sigma_init=1.0, sigma_end=0.0, annealing_num_steps=1, mean=0.0, std=sigma)
+        self.decay = float(decay)
+
+
+def make_exploration(actor, action_spec, kind: str, sigma_pct: float, decay: float, theta: float = 0.15,
+                     dt: float = 1.0):
+    """Exploratory policy ``actor -> noise``, and the noise module.
+
+    ``sigma_pct`` is in valve-% units (SPEC: 1.5 % of the 100 % travel); the action spans
+    [-1, 1] for the travel, so it is ``2 sigma_pct / 100`` in action units (0.03).
+    """
+    sigma = 2.0 * sigma_pct / 100.0
+    if kind == "ou":
+        noise = GeometricOU(action_spec, sigma=sigma, theta=theta, dt=dt, decay=decay)
+    elif kind == "gaussian":
+        noise = GeometricGaussian(action_spec, sigma=sigma, decay=decay)
+    else:
+        raise ValueError(f"exploration.kind must be 'ou' or 'gaussian', got {kind!r}")
+    return TensorDictSequential(actor, noise), noise

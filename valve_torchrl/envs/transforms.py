@@ -1,0 +1,79 @@
+"""``make_env``: the training env as a ``TransformedEnv`` of TorchRL transforms.
+
+- ``ObservationNorm`` with a fixed ``loc``/``scale`` from the physics, not from data: flows and
+  references lie in about (21, 101) at reset (centre 60, half-width 40; scale 25 keeps the
+  training range within about +-2); errors are within about +-80 (scale 25); the error integral
+  of a loop that settles in tens of seconds is a few thousand flow-seconds at most early on, and
+  ``Ti = Kp/Ki = 80 s`` for the paper's PID, so 1000 puts it on the error's scale after ~40 s.
+- ``StepCounter`` for the 150-step horizon (the env truncates at the same horizon).
+- ``InitTracker`` (the OU noise resets with each episode), ``RewardSum`` (the episode return, of
+  the unscaled reward, as the paper plots it).
+- ``RewardScaling`` (x0.01 ... x100) or ``RewardClipping`` (e.g. to [0, 1]) as configured.
+"""
+
+from __future__ import annotations
+
+import torch
+from torchrl.envs import (
+    Compose,
+    InitTracker,
+    ObservationNorm,
+    RewardClipping,
+    RewardScaling,
+    RewardSum,
+    StepCounter,
+    TransformedEnv,
+)
+
+from valve_torchrl.config import EnvConfig, RewardConfig
+from valve_torchrl.envs.valve_env import ValveEnv
+from valve_torchrl.plant.signals import Disturbances
+
+__all__ = ["make_env", "observation_norm"]
+
+
+def observation_norm(loc, scale) -> ObservationNorm:
+    """``(obs - loc) / scale`` on the physical ``(y, e, int e)``."""
+    return ObservationNorm(
+        loc=torch.as_tensor(loc, dtype=torch.float32),
+        scale=torch.as_tensor(scale, dtype=torch.float32),
+        in_keys=["observation"],
+        standard_normal=True,
+    )
+
+
+def make_env(
+    env_cfg: EnvConfig,
+    reward_cfg: RewardConfig,
+    *,
+    plant_kind: str,
+    k: float,
+    T: float,
+    L,
+    f_s,
+    f_d,
+    sim_dt: float,
+    agent_dt: float,
+    disturbances: Disturbances | None = None,
+    seed: int | None = None,
+) -> TransformedEnv:
+    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values)."""
+    base = ValveEnv(
+        batch_size=(env_cfg.num_envs,),
+        L=L, f_s=f_s, f_d=f_d, k=k, T=T, plant_kind=plant_kind,
+        sim_dt=sim_dt, agent_dt=agent_dt, episode_steps=env_cfg.episode_steps,
+        reward_cfg=reward_cfg, disturbances=disturbances,
+        reference_base=env_cfg.reference_base, reference_high=env_cfg.reference_high,
+        device=env_cfg.device, seed=seed,
+    )
+    transforms = [
+        observation_norm(env_cfg.obs_loc, env_cfg.obs_scale),
+        StepCounter(max_steps=env_cfg.episode_steps),
+        InitTracker(),
+        RewardSum(),
+    ]
+    if reward_cfg.clip is not None:
+        transforms.append(RewardClipping(reward_cfg.clip[0], reward_cfg.clip[1]))
+    elif reward_cfg.scale != 1.0:
+        transforms.append(RewardScaling(loc=0.0, scale=reward_cfg.scale))
+    return TransformedEnv(base, Compose(*transforms))
