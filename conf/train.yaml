@@ -18,7 +18,7 @@ valve:
 sim:
   dt: 0.1
 env:
-  num_envs: 10          # parallel envs of one batched ValveEnv; episodes run in rounds of num_envs
+  num_envs: 50          # parallel envs of one batched ValveEnv; episodes run in rounds of num_envs
   episode_steps: 150    # Tf = 150 s
   reference_base: 20.0
   reference_high: 80

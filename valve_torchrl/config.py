@@ -220,6 +220,7 @@ class AgentConfig:
     buffer_size: int = 1_000_000
     grad_clip: float = 1.0  # gradient-norm clipping, per network
     utd: float = 0.25  # gradient updates per collected frame
+    collect_steps: int = 10  # agent steps of every env per collector batch (updates follow each batch)
     warmup_frames: int = 0  # random-action frames before the policy acts (MATLAB: none)
     compile: bool = True  # torch.compile the loss forward and backward
 
@@ -410,6 +411,7 @@ def validate_agent(agent: AgentConfig, exploration: ExplorationConfig) -> None:
     for key in ("lr_actor", "lr_critic", "grad_clip", "utd"):
         _require(getattr(agent, key) > 0, f"agent.{key}", "> 0", getattr(agent, key))
     _require(agent.warmup_frames >= 0, "agent.warmup_frames", ">= 0", agent.warmup_frames)
+    _require(agent.collect_steps >= 1, "agent.collect_steps", ">= 1", agent.collect_steps)
     _require(len(agent.actor.hidden) >= 1 and min(agent.actor.hidden) >= 1, "agent.actor.hidden",
              "a non-empty list of widths >= 1", agent.actor.hidden)
     _require(exploration.kind in ("ou", "gaussian"), "exploration.kind", "'ou' or 'gaussian'", exploration.kind)
@@ -425,6 +427,8 @@ def validate_train(cfg: TrainConfig) -> None:
     validate_reward(cfg.reward)
     validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)
     validate_agent(cfg.agent, cfg.exploration)
+    _require(cfg.env.episode_steps % cfg.agent.collect_steps == 0, "agent.collect_steps",
+             f"a divisor of env.episode_steps = {cfg.env.episode_steps}", cfg.agent.collect_steps)
     _require(cfg.logger.kind in ("csv", "wandb", "none"), "logger.kind", "csv | wandb | none", cfg.logger.kind)
     t = cfg.train
     _require(t.episodes is None or t.episodes >= 1, "train.episodes", ">= 1 or null", t.episodes)

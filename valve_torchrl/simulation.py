@@ -23,7 +23,13 @@ from valve_torchrl.config import (
 )
 from valve_torchrl.plant.loop import Controller, LoopEngine, Plant
 from valve_torchrl.plant.metrics import MetricsAccumulator
-from valve_torchrl.plant.signals import Disturbances, HeldGaussian, Vibration, Waveform, source_generator
+from valve_torchrl.plant.signals import (
+    Disturbances,
+    HeldGaussian,
+    Vibration,
+    Waveform,
+    source_generator,
+)
 
 __all__ = [
     "SimResult",

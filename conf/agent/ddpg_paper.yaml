@@ -15,5 +15,6 @@ tau: 1.0e-3
 buffer_size: 1000000
 grad_clip: 1.0
 utd: 0.25               # updates per collected frame (MATLAB: 1; see README "Training budget")
+collect_steps: 10       # agent steps of every env per collector batch; updates follow each batch
 warmup_frames: 0
 compile: true

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from valve_torchrl.config import CapaciConfig, OpenLoopConfig, PIDConfig, PolicyControllerConfig, check_multiple
+from valve_torchrl.config import (
+    CapaciConfig,
+    OpenLoopConfig,
+    PIDConfig,
+    PolicyControllerConfig,
+    check_multiple,
+)
 from valve_torchrl.controllers.base import HeldCommand, OpenLoop
 from valve_torchrl.controllers.pid import PID
 from valve_torchrl.plant.loop import Controller

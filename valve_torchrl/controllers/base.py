@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from valve_torchrl.plant.lti import ContinuousLTI
 from valve_torchrl.plant.loop import Controller
+from valve_torchrl.plant.lti import ContinuousLTI
 
 __all__ = ["ERROR_INTEGRATOR", "HeldCommand", "OpenLoop"]
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from valve_torchrl.plant.lti import ContinuousLTI, discretize
 from valve_torchrl.plant.loop import Controller
+from valve_torchrl.plant.lti import ContinuousLTI, discretize
 
 __all__ = ["PID"]
 

@@ -31,7 +31,14 @@ from dataclasses import dataclass
 
 import torch
 
-from valve_torchrl.plant.lti import ContinuousLTI, DiscreteLTI, ScanPowers, _apply, discretize, lti_scan
+from valve_torchrl.plant.lti import (
+    ContinuousLTI,
+    DiscreteLTI,
+    ScanPowers,
+    _apply,
+    discretize,
+    lti_scan,
+)
 from valve_torchrl.plant.process import process_model
 from valve_torchrl.plant.valve import slips, stiction_step
 

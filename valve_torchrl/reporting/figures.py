@@ -90,3 +90,51 @@ def plot_case_grid(case_traces: dict[str, str | Path], out_png: str | Path, titl
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
     return out_png
+
+
+def _running_mean(x: np.ndarray, window: int) -> np.ndarray:
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    n = np.arange(1, len(x) + 1)
+    lo = np.clip(n - window, 0, None)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def plot_learning_curves(metrics_csvs: Sequence[str | Path], out_png: str | Path, title: str = "",
+                         window: int = 50) -> Path:
+    """Per stage, the episode return and its running mean, in stage order on one page.
+
+    Like the paper's Graded-Learning figure: one panel per stage, the x axis counting the stage's
+    episodes, and the cumulative episode count in each panel's title.
+    """
+    import csv
+
+    stages = []
+    for path in metrics_csvs:
+        with Path(path).open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        ret = np.array([float(r["return"]) for r in rows])
+        name = rows[0]["stage"] if rows else Path(path).parent.name
+        stages.append((name, ret))
+    n = len(stages)
+    ncols = 2 if n > 1 else 1
+    nrows = (n + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6 * ncols, 2.8 * nrows), squeeze=False, constrained_layout=True)
+    total = 0
+    for ax, (name, ret) in zip(axes.flat, stages, strict=False):
+        ep = np.arange(1, len(ret) + 1)
+        ax.plot(ep, ret, lw=0.6, alpha=0.5, color="tab:blue", label="episode return")
+        if len(ret):
+            ax.plot(ep, _running_mean(ret, window), lw=1.5, color="tab:red", label=f"{window}-episode mean")
+        ax.set_title(f"{name} (episodes {total + 1}-{total + len(ret)})", fontsize=9)
+        ax.set_xlabel("episode in stage")
+        ax.set_ylabel("return")
+        ax.grid(alpha=0.3)
+        total += len(ret)
+    axes.flat[0].legend(fontsize=8, loc="lower right")
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title)
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png

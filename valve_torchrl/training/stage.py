@@ -1,24 +1,26 @@
 """``train_stage``: one curriculum stage of DDPG with TorchRL's pieces, as a recipe.
 
-Collection runs in *rounds*: every round, each of the ``num_envs`` envs runs exactly one episode
-from a fresh reset (the collector's ``reset_at_each_iter``). An env whose flow leaves the range
-terminates; its remaining steps in the round are discarded, not stored. Rounds make episodes the
-unit of everything the paper counts (budgets, the promotion window, checkpoints), and make a
-checkpoint at a round boundary a complete description of the run: a resumed run continues
-bit-for-bit (tested).
+Collection runs in *rounds*: every round, each of the ``num_envs`` envs of one batched env runs
+exactly one episode from a reset at the round's start. The collector yields batches of
+``collect_steps`` steps of every env; after each batch the agent does ``utd * frames`` gradient
+updates on the paper's batch of 64 and the exploration noise decays geometrically by the frames
+collected. An env whose flow leaves the range terminates; the collector resets it, and the rest of
+its round (a partial episode) is neither stored nor counted, so every counted episode starts from
+the paper's reset distribution. The last round of a stage uses only as many envs as the budget has
+episodes left.
 
-After each round the agent does ``utd * frames`` gradient updates on the paper's batch of 64,
-then the exploration noise decays geometrically by the frames collected.
+Rounds make episodes the unit of everything the paper counts (budgets, the promotion window,
+checkpoints), and make a checkpoint at a round boundary a complete description of the run: a
+resumed run continues bit-for-bit (tested).
 """
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +38,12 @@ from valve_torchrl.envs.transforms import make_env
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
 from valve_torchrl.simulation import make_disturbances, make_plant, simulate
-from valve_torchrl.training.checkpoint import CheckpointError, check_signature, load_checkpoint, save_checkpoint
+from valve_torchrl.training.checkpoint import (
+    CheckpointError,
+    check_signature,
+    load_checkpoint,
+    save_checkpoint,
+)
 from valve_torchrl.training.loggers import MetricsWriter, make_logger
 
 log = logging.getLogger(__name__)
@@ -59,6 +66,9 @@ class StageSpec:
     name: str  # e.g. "01_I_1"
     grade: GradeConfig
     episodes: int
+    L: float  # delay, s
+    f_s: float  # static friction, %
+    f_d: float  # dynamic friction, %
     promote_at: float | None = None
     promote_window: int = 50
     seed_offset: int = 0
@@ -97,24 +107,54 @@ def _rounds(episodes: int, num_envs: int) -> int:
     return max(1, math.ceil(episodes / num_envs))
 
 
-def _episode_stats(batch: TensorDict, loc_e: float, scale_e: float) -> dict[str, torch.Tensor]:
-    """Per-env episode of a round: valid-step mask, return, length, mean |e|, terminated."""
-    done = batch["next", "done"][..., 0]  # (E, T)
-    first = (done.cumsum(1) - done.to(torch.int64)) == 0  # steps up to and including the first done
-    steps = first.sum(1)
-    last = (steps - 1).clamp(min=0)
-    e = batch["next", "observation"][..., 1] * scale_e + loc_e
-    mean_abs_e = (e.abs() * first).sum(1) / steps.clamp(min=1)
-    ret = batch["next", "episode_reward"][..., 0].gather(1, last[:, None])[:, 0]
-    terminated = batch["next", "terminated"][..., 0].gather(1, last[:, None])[:, 0]
-    return {"valid": first, "return": ret, "steps": steps, "mean_abs_error": mean_abs_e, "terminated": terminated}
+class _RoundTracker:
+    """Follows each env's episode through the batches of a round.
+
+    The round's episode of env ``i`` runs from the round's reset to its first ``done``; the steps
+    after it (an auto-reset partial episode) and the envs beyond the round's quota are not valid.
+    """
+
+    def __init__(self, n_envs: int, loc_e: float, scale_e: float):
+        self.E, self.loc_e, self.scale_e = n_envs, loc_e, scale_e
+
+    def start(self, n_active: int) -> None:
+        E = self.E
+        self.active = torch.arange(E) < n_active
+        self.ended = torch.zeros(E, dtype=torch.bool)
+        self.ret = torch.zeros(E)
+        self.steps = torch.zeros(E, dtype=torch.int64)
+        self.abs_e = torch.zeros(E, dtype=torch.float64)
+        self.terminated = torch.zeros(E, dtype=torch.bool)
+
+    def add(self, batch: TensorDict) -> torch.Tensor:
+        """Account for a ``(E, S)`` batch; returns its valid-step mask."""
+        done = batch["next", "done"][..., 0]
+        before_first = (done.cumsum(1) - done.to(torch.int64)) == 0
+        valid = before_first & ~self.ended[:, None] & self.active[:, None]
+        e = batch["next", "observation"][..., 1].to(torch.float64) * self.scale_e + self.loc_e
+        self.abs_e += (e.abs() * valid).sum(1)
+        ends = valid & done  # the step where the round's episode ends, if in this batch
+        has_end = ends.any(1)
+        j = ends.to(torch.int8).argmax(1)[:, None]
+        self.ret = torch.where(has_end, batch["next", "episode_reward"][..., 0].gather(1, j)[:, 0], self.ret)
+        self.steps = torch.where(has_end, batch["next", "step_count"][..., 0].gather(1, j)[:, 0], self.steps)
+        self.terminated |= has_end & batch["next", "terminated"][..., 0].gather(1, j)[:, 0]
+        self.ended |= has_end
+        return valid
+
+    def episodes(self) -> list[dict]:
+        if not bool(self.ended[self.active].all()):
+            raise RuntimeError("a round ended before every active env finished its episode")
+        return [{"return": float(self.ret[i]), "steps": int(self.steps[i]),
+                 "mean_abs_error": float(self.abs_e[i] / max(int(self.steps[i]), 1)),
+                 "terminated": bool(self.terminated[i])} for i in range(self.E) if self.active[i]]
 
 
-def _validation(actor, cfg: TrainConfig, grade: GradeConfig, valve: ValveConfig, action_spec) -> dict[str, float]:
+def _validation(actor, cfg: TrainConfig, stage: StageSpec, valve: ValveConfig, action_spec) -> dict[str, float]:
     """The fixed validation scenario: a step on the stage's plant, with the current actor."""
     t = cfg.train
     module = exported_module(actor, cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
-    plant = make_plant(cfg.plant, valve, cfg.sim.dt)
+    plant = make_plant(replace(cfg.plant, L=stage.L), valve, cfg.sim.dt)
     res = simulate(plant, PolicyController(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
                    h=cfg.sim.dt, duration=t.validation_duration, seed=0, y0=t.validation_y0, step_response=True)
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
@@ -130,7 +170,10 @@ def _make_update(loss, optim, target_updater, actor_params, critic_params, grad_
         out = loss(td)
         return out["loss_actor"] + out["loss_value"], out["loss_actor"].detach(), out["loss_value"].detach()
 
-    fwd = torch.compile(forward, dynamic=False) if compile else forward
+    # Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
+    # whole stage, and its default guards cost as much as the compiled forward itself.
+    fwd = (torch.compile(forward, dynamic=False, options={"guard_filter_fn": torch.compiler.keep_tensor_guards_unsafe})
+           if compile else forward)
 
     def update(sample: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
         total, la, lv = fwd(*(sample.get(k) for k in _LOSS_KEYS))
@@ -181,7 +224,7 @@ def train_stage(
     out_dir.mkdir(parents=True, exist_ok=True)
     agent, expl_cfg, env_cfg = cfg.agent, cfg.exploration, cfg.env
     grade = stage.grade
-    valve = ValveConfig(fS=8.4 * grade.friction, fD=3.524 * grade.friction)
+    valve = ValveConfig(fS=stage.f_s, fD=stage.f_d)
     E = env_cfg.num_envs
     n_rounds = _rounds(stage.episodes, E)
     seed = cfg.seed * 1000 + stage.seed_offset
@@ -190,7 +233,7 @@ def train_stage(
     torch.manual_seed(seed)
 
     # Create the env
-    env = make_env(env_cfg, cfg.reward, plant_kind=cfg.plant.kind, k=cfg.plant.k, T=cfg.plant.T, L=grade.L,
+    env = make_env(env_cfg, cfg.reward, plant_kind=cfg.plant.kind, k=cfg.plant.k, T=cfg.plant.T, L=stage.L,
                    f_s=valve.fS, f_d=valve.fD, sim_dt=cfg.sim.dt, agent_dt=agent.dt,
                    disturbances=make_disturbances(cfg.noise), seed=seed)
     action_spec = env.action_spec_unbatched
@@ -229,13 +272,14 @@ def train_stage(
             log.info("stage %s already finished (%s)", stage.name, counters["reason"])
             return _result(out_dir, counters)
 
-    # Create the collector: one episode per env per round (an env that terminates early is reset by
-    # the collector; the rest of its round is not stored)
-    frames_per_round = E * env_cfg.episode_steps
+    # Create the collector: batches of collect_steps steps of every env; a round of
+    # episode_steps / collect_steps batches is one episode per env, from a reset at its start.
+    S = agent.collect_steps
+    batches_per_round = env_cfg.episode_steps // S
     remaining = n_rounds - counters["rounds"]
     collector = Collector(
-        env, policy, frames_per_batch=frames_per_round, total_frames=max(1, remaining) * frames_per_round,
-        init_random_frames=max(0, agent.warmup_frames - counters["frames"]), reset_at_each_iter=True,
+        env, policy, frames_per_batch=E * S, total_frames=max(1, remaining) * E * env_cfg.episode_steps,
+        init_random_frames=max(0, agent.warmup_frames - counters["frames"]),
     )
     if resumed is not None:  # after the collector's own first reset, as in the uninterrupted run
         torch.set_rng_state(resumed["rng"]["torch"])
@@ -255,83 +299,91 @@ def train_stage(
         })
 
     loc_e, scale_e = float(env_cfg.obs_loc[1]), float(env_cfg.obs_scale[1])
-    bar = _progress(cfg.train.progress, n_rounds * E, counters["episodes"], stage.name)
+    bar = _progress(cfg.train.progress, stage.episodes, counters["episodes"], stage.name)
     t0 = time.perf_counter() - counters["wall_s"]
     last_ckpt = counters["episodes"]
+    tracker = _RoundTracker(E, loc_e, scale_e)
+    tracker.start(min(E, stage.episodes - counters["episodes"]))
+    collector.reset()  # every round starts from a reset, the first included (see module docstring)
+    la_sum = lv_sum = 0.0
+    n_up_round = 0
     try:
-        for batch in collector:
-            # Store the round's valid transitions
-            stats = _episode_stats(batch, loc_e, scale_e)
-            valid = batch[stats["valid"]]
-            rb.extend(valid)
-            frames = valid.numel()
+        for i_batch, batch in enumerate(collector):
+            # Store the batch's valid transitions: the round's episode of each active env
+            valid = tracker.add(batch)
+            stored = batch[valid].select(*_LOSS_KEYS)  # only what the loss reads
+            rb.extend(stored)
+            frames = stored.numel()
             counters["frames"] += frames
 
             # Update the agent: utd updates per collected frame
-            la_sum = lv_sum = 0.0
             n_up = int(round(agent.utd * frames)) if len(rb) >= agent.batch_size else 0
             for _ in range(n_up):
                 idx = torch.randint(len(rb), (agent.batch_size,))
                 la, lv = update(rb.storage[idx])  # direct storage index: 6x faster than rb.sample()
                 la_sum, lv_sum = la_sum + la, lv_sum + lv
             counters["updates"] += n_up
-            la_m = float(la_sum) / n_up if n_up else math.nan
-            lv_m = float(lv_sum) / n_up if n_up else math.nan
-            sigma_pct = expl_cfg.sigma_pct * float(noise.noise_scale)
+            n_up_round += n_up
             noise.step(frames)
             collector.update_policy_weights_()
+            if (i_batch + 1) % batches_per_round:
+                continue
 
-            # Log the round's episodes
+            # The round is over: log its episodes
             counters["rounds"] += 1
             wall = time.perf_counter() - t0
+            la_m = float(la_sum) / n_up_round if n_up_round else math.nan
+            lv_m = float(lv_sum) / n_up_round if n_up_round else math.nan
+            la_sum = lv_sum = 0.0
+            n_up_round = 0
+            sigma_pct = expl_cfg.sigma_pct * float(noise.noise_scale)
             rows = []
-            for i in range(E):
+            for ep in tracker.episodes():
                 counters["episodes"] += 1
-                ret = float(stats["return"][i])
-                counters["returns"].append(ret)
-                rows.append({"episode": counters["episodes"], "return": ret, "steps": int(stats["steps"][i]),
-                             "mean_abs_error": float(stats["mean_abs_error"][i]), "sigma": sigma_pct,
-                             "loss_actor": la_m, "loss_value": lv_m, "wall_s": wall,
-                             "terminated": bool(stats["terminated"][i]), "stage": stage.name, "grade": grade.name})
+                counters["returns"].append(ep["return"])
+                rows.append({"episode": counters["episodes"], **ep, "sigma": sigma_pct, "loss_actor": la_m,
+                             "loss_value": lv_m, "wall_s": wall, "stage": stage.name, "grade": grade.name})
             writer.write(rows)
             counters["wall_s"] = wall
-            mean_ret = sum(r["return"] for r in rows) / E
+            mean_ret = sum(r["return"] for r in rows) / len(rows)
+            ep_now = counters["episodes"]
             if logger is not None:
-                step = counters["episodes"]
                 for k, v in (("train/return", mean_ret), ("train/sigma_pct", sigma_pct),
                              ("train/loss_actor", la_m), ("train/loss_value", lv_m),
-                             ("train/mean_abs_error", float(stats["mean_abs_error"].mean()))):
-                    logger.log_scalar(k, v, step=step)
+                             ("train/mean_abs_error", sum(r["mean_abs_error"] for r in rows) / len(rows))):
+                    logger.log_scalar(k, v, step=ep_now)
             if bar is not None:
-                bar.update(E)
+                bar.update(len(rows))
                 bar.set_postfix(ret=f"{mean_ret:.0f}", sigma=f"{sigma_pct:.3f}%")
 
             # Validate on the fixed scenario
-            ep = counters["episodes"]
-            if ep // cfg.train.validate_every != (ep - E) // cfg.train.validate_every:
-                val = _validation(actor, cfg, grade, valve, action_spec)
+            every = cfg.train.validate_every
+            if ep_now // every != (ep_now - len(rows)) // every:
+                val = _validation(actor, cfg, stage, valve, action_spec)
                 if logger is not None:
                     for k, v in val.items():
-                        logger.log_scalar(f"val/{k}", v, step=ep)
-                log.info("%s episode %d: return %.1f, validation IAE %.1f, settling %.0f s", stage.name, ep,
+                        logger.log_scalar(f"val/{k}", v, step=ep_now)
+                log.info("%s episode %d: return %.1f, validation IAE %.1f, settling %.0f s", stage.name, ep_now,
                          mean_ret, val["iae"], val["settling_time_s"])
 
-            # Promote early on a high enough running mean (optional)
+            # Promote early on a high enough running mean (optional), or stop at the budget
             reason = _promotion(counters["returns"], stage.promote_at, stage.promote_window)
-            finished = counters["rounds"] >= n_rounds or reason is not None
+            finished = ep_now >= stage.episodes or reason is not None
             if reason is not None:
                 counters["promoted"], counters["reason"] = True, reason
-                log.info("stage %s promoted at episode %d: %s", stage.name, ep, reason)
+                log.info("stage %s promoted at episode %d: %s", stage.name, ep_now, reason)
             elif finished:
-                counters["reason"] = f"budget of {n_rounds * E} episodes reached"
+                counters["reason"] = f"budget of {stage.episodes} episodes reached"
             counters["done"] = finished
-            if finished or ep - last_ckpt >= cfg.train.checkpoint_every:
+            if finished or ep_now - last_ckpt >= cfg.train.checkpoint_every:
                 checkpoint()
-                last_ckpt = ep
+                last_ckpt = ep_now
             if on_round is not None:
                 on_round(dict(counters))
             if finished:
                 break
+            tracker.start(min(E, stage.episodes - ep_now))
+            collector.reset()
     finally:
         collector.shutdown()
         if bar is not None:
