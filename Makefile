@@ -8,7 +8,19 @@ export WANDB_MODE ?= offline
 export OMP_NUM_THREADS ?= 2
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test test-all lint bench clean
+.PHONY: help venv test test-all lint bench clean train curriculum sweep \
+        reproduce reproduce-quick reproduce-seeds reproduce-train reproduce-eval reproduce-stability \
+        reproduce-report
+
+# The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
+# is not run again (make's own file targets), and no step overwrites another run's results.
+REPRO ?= runs/reproduce
+SCALE ?= 1.0
+SEED ?= 0
+SEEDS ?= 0,1,2,3,4
+SEEDS_DIR ?= runs/reproduce-seeds
+EXPERIMENTS := expt1_constant,expt1_doe,expt2_benchmark,expt3a_noise_reference,expt3b_noise_plant_input,expt3c_noise_plant_output,expt4_vibration,expt5_arbitrary,expt6_perturbation
+QUIET := train.progress=false
 
 help: ## List the targets
 	@grep -hE '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-18s\033[0m %s\n", $$1, $$2}'
@@ -34,6 +46,47 @@ lint: $(STAMP) ## ruff
 
 bench: $(STAMP) ## All benchmarks (print figures, write benchmarks/results/*.json)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+
+train: $(STAMP) ## One stage: make train ARGS="grade=I_1 agent=ddpg_paper seed=0"
+	$(BIN)/python -m valve_torchrl.train $(ARGS)
+
+curriculum: $(STAMP) ## The graded curriculum for one seed: make curriculum ARGS="seed=1"
+	$(BIN)/python -m valve_torchrl.train curriculum=graded $(ARGS)
+
+sweep: $(STAMP) ## Both arms over 5 seeds with the joblib launcher (2 workers): make sweep
+	$(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) hydra/launcher=joblib hydra.launcher.n_jobs=2 \
+	  threads=1 $(QUIET) $(ARGS)
+
+reproduce: $(STAMP) ## The paper end to end: train, every experiment, stability, report (runs/reproduce)
+	$(MAKE) reproduce-report REPRO=runs/reproduce SCALE=1.0
+
+reproduce-quick: $(STAMP) ## The same pipeline at curriculum.budget_scale=0.05 (runs/reproduce-quick)
+	$(MAKE) reproduce-report REPRO=runs/reproduce-quick SCALE=0.05
+
+reproduce-train: $(REPRO)/train/policy.pt ## Pipeline step 1: the graded curriculum
+$(REPRO)/train/policy.pt: | $(STAMP)
+	$(BIN)/python -m valve_torchrl.train curriculum=graded curriculum.budget_scale=$(SCALE) seed=$(SEED) \
+	  $(QUIET) hydra.run.dir=$(REPRO)/train
+
+reproduce-eval: $(REPRO)/eval/.done ## Pipeline step 2: every experiment with ddpg, pid and capaci
+$(REPRO)/eval/.done: $(REPRO)/train/policy.pt
+	$(BIN)/python -m valve_torchrl.evaluate -m experiment=$(EXPERIMENTS) controllers=[pid,ddpg,capaci] \
+	  policy=$(REPRO)/train/policy.pt hydra.sweep.dir=$(REPRO)/eval 'hydra.sweep.subdir=$${experiment}'
+	touch $@
+
+reproduce-stability: $(REPRO)/stability/.done ## Pipeline step 3: stability of the policy and the PID
+$(REPRO)/stability/.done: $(REPRO)/train/policy.pt
+	$(BIN)/python -m valve_torchrl.stability policy=$(REPRO)/train/policy.pt hydra.run.dir=$(REPRO)/stability/ddpg
+	$(BIN)/python -m valve_torchrl.stability controller=pid hydra.run.dir=$(REPRO)/stability/pid
+	touch $@
+
+reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done ## Pipeline step 4: report.md and report.html
+	$(BIN)/python -m valve_torchrl.report reproduce_dir=$(REPRO)
+
+reproduce-seeds: $(STAMP) ## Both arms x 5 seeds, then their aggregate table (runs/reproduce-seeds)
+	test -d $(SEEDS_DIR)/train || $(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) \
+	  hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 $(QUIET) hydra.sweep.dir=$(SEEDS_DIR)/train
+	$(BIN)/python -m valve_torchrl.report seeds_dir=$(SEEDS_DIR) reproduce_dir=null
 
 clean: ## Remove caches (keeps .venv and runs/)
 	rm -rf .pytest_cache .ruff_cache build *.egg-info

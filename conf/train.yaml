@@ -36,6 +36,7 @@ train:
 seed: 0
 resume: false
 init_from: null
+threads: null          # torch threads; the sweep and reproduce-seeds targets run 1 per job
 
 hydra:
   run:

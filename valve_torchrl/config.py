@@ -292,6 +292,7 @@ class TrainConfig:
     seed: int = 0
     resume: bool = False
     init_from: str | None = None  # warm start from another stage's checkpoint.pt
+    threads: int | None = None  # torch intra-op threads (1 per job in a parallel multirun)
 
 
 CONTROLLER_SCHEMAS = {
@@ -327,6 +328,8 @@ def register() -> None:
     """Register the schemas and the ``mul`` resolver (idempotent; entry points call it)."""
     if not OmegaConf.has_resolver("mul"):
         OmegaConf.register_new_resolver("mul", _mul)
+    if not OmegaConf.has_resolver("max"):
+        OmegaConf.register_new_resolver("max", lambda *xs: max(float(x) for x in xs))
     cs = ConfigStore.instance()
     cs.store(name="base_evaluate", node=EvaluateConfig)
     cs.store(name="base_train", node=TrainConfig)

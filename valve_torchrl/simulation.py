@@ -149,7 +149,8 @@ def simulate(
             ("error", r - rec.y), ("u", rec.u), ("x", rec.x), ("y_true", rec.y_true),
             ("reference_seen", r_seen),
         ):
-            rows[name].append(val[:, keep].cpu())
+            # A copy: a strided view would keep the whole segment's storage alive.
+            rows[name].append(val[:, keep].to("cpu", copy=True))
     trace = {k: torch.cat(v, 1).numpy() for k, v in rows.items()}
     metrics = {k: v.cpu().numpy() for k, v in acc.result().items()}
     return SimResult(trace=trace, metrics=metrics)

@@ -2,12 +2,14 @@
 # (valve_torchrl/controllers/capaci.py documents the readings: rest detection, hold, release).
 name: capaci
 kind: capaci
-# PID part: the paper's auto-tuned gains, run every simulator step (as controller=pid)
+# PID part: the paper's auto-tuned gains, run every simulator step as controller=pid does, but no
+# faster than 10 Hz: its rest logic is stepped one sample at a time, and at Expt-4's h = 1 ms that
+# would be 2 million Python steps (the law is the same, sampled at 0.1 s there).
 Kp: 0.3631
 Ki: 0.0045
 Kd: -1.72
 N: 0.0114
-dt: ${sim.dt}
+dt: ${max:${sim.dt},0.1}
 saturate: false
 anti_windup: true
 u_min: 0.0
@@ -16,7 +18,7 @@ u_max: 100.0
 fS_hat: 8.4          # static-friction estimate, % (nominal valve: exact)
 fD_hat: 3.524        # dynamic-friction estimate, %
 k_hat: 3.8163        # process-gain estimate, flow per %: x_ss_hat = r_seen / k_hat (set 1 for Gp)
-a: 1.5               # first move = a * fS_hat, a > 1
+a: 2.0               # first move = a * fS_hat; a > 2 - fD/fS (1.58) lands exactly from any stuck start
 rest_window_s: 20.0  # at rest: the flow moved less than rest_tol over this window (multiple of dt)
 rest_tol: 0.05       # flow units
 e_tol: 0.5           # compensate only if |e| > e_tol at rest, flow units

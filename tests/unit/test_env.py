@@ -202,7 +202,8 @@ def test_default_episode_truncates_at_150_steps():
 
 # ----------------------------------------------------------------------------- env == evaluation loop
 class Replay(Controller):
-    """A sampled controller (dt = 1 s) that plays a fixed command sequence, one per sample instant.
+    """A sampled controller (every ``dt`` s, 1 s as the agent) that plays a fixed command sequence,
+    one per sample instant.
 
     It carries the error integrator as its pre-filter only so that the engine's ``c`` is the same
     observable as the env's; the commands do not depend on it.
@@ -210,8 +211,8 @@ class Replay(Controller):
 
     prefilter = ERROR_INTEGRATOR
 
-    def __init__(self, commands: torch.Tensor):  # (N, B), %
-        self.dt, self.commands, self.calls = 1.0, commands, 0
+    def __init__(self, commands: torch.Tensor, dt: float = 1.0):  # (N, B), %
+        self.dt, self.commands, self.calls = float(dt), commands, 0
 
     def initial_state(self, r0, y0, u0):
         return torch.zeros(r0.shape[0], 1, dtype=r0.dtype)
@@ -253,11 +254,12 @@ def stepwise_reference(h, L, fS, fD, y0, r, commands, every):
 CASES = [(2.5, 8.4, 3.524), (0.025, 8.4, 3.524), (1.55, 4.2, 1.762), (0.0, 0.0, 0.0)]
 
 
-def test_env_matches_loop_engine_and_stepwise_reference():
-    N, h = 60, 0.1
+@pytest.mark.parametrize(("h", "agent_dt", "N"), [(0.1, 1.0, 60), (0.1, 0.1, 200), (0.02, 0.5, 60)])
+def test_env_matches_loop_engine_and_stepwise_reference(h, agent_dt, N):
+    every = round(agent_dt / h)
     Ls, fSs, fDs = (list(v) for v in zip(*CASES, strict=True))
     B = len(CASES)
-    env = ValveEnv(batch_size=[B], L=Ls, f_s=fSs, f_d=fDs, seed=5)
+    env = ValveEnv(batch_size=[B], L=Ls, f_s=fSs, f_d=fDs, sim_dt=h, agent_dt=agent_dt, seed=5)
     # Actions in [-0.9, -0.1]: u in [5, 45] %, the flow stays within (0, 200) (no termination).
     actions = gen_actions(N, B, -0.9, -0.1, seed=1)
     env.reset()
@@ -268,25 +270,52 @@ def test_env_matches_loop_engine_and_stepwise_reference():
     commands = 50.0 * (actions.to(torch.float64) + 1.0)
 
     plant = Plant.build("foptd", K, T, torch.tensor(Ls), torch.tensor(fSs), torch.tensor(fDs), h, B)
-    ctrl = Replay(commands)
+    ctrl = Replay(commands, agent_dt)
     eng = LoopEngine(plant, ctrl, h)
     eng.reset(y0, ref)
-    rec = eng.run(ref[:, None].expand(B, N * 10 + 1).clone())
+    rec = eng.run(ref[:, None].expand(B, N * every + 1).clone())
     assert ctrl.calls == N + 1
-    y_eng = rec.y[:, ::10].T  # (N+1, B): sample instants 0..N
+    y_eng = rec.y[:, ::every].T  # (N+1, B): sample instants 0..N
     torch.testing.assert_close(ys, y_eng, rtol=1e-9, atol=0)
     # The error integral of the observation: h * sum of (r - y) over the simulator steps before.
     ie_eng = torch.cat([torch.zeros(B, 1, dtype=torch.float64),
-                        torch.cumsum(h * (ref[:, None] - rec.y), 1)[:, 9::10]], 1).T
+                        torch.cumsum(h * (ref[:, None] - rec.y[:, : N * every]), 1)[:, every - 1 :: every]], 1).T
     obs = torch.stack([n["observation"] for n in nexts])  # (N, B, 3), float32
     torch.testing.assert_close(obs[..., 0].double(), y_eng[1:], rtol=1e-6, atol=0)
     torch.testing.assert_close(obs[..., 1].double(), ref - y_eng[1:], rtol=0, atol=1e-4)
     torch.testing.assert_close(obs[..., 2].double(), ie_eng[1:], rtol=1e-5, atol=1e-3)
     torch.testing.assert_close(env.engine.c[:, 0], ie_eng[-1], rtol=1e-9, atol=1e-9)
     for b, (L, fS, fD) in enumerate(CASES):
-        y_ref, ie_ref = stepwise_reference(h, L, fS, fD, float(y0[b]), float(ref[b]), commands[:, b].tolist(), 10)
+        y_ref, ie_ref = stepwise_reference(h, L, fS, fD, float(y0[b]), float(ref[b]), commands[:, b].tolist(), every)
         np.testing.assert_allclose(ys[:, b].numpy(), y_ref, rtol=1e-9, atol=0, err_msg=f"case {CASES[b]}")
         np.testing.assert_allclose(ie_eng[:, b].numpy(), ie_ref, rtol=1e-9, atol=1e-9, err_msg=f"case {CASES[b]}")
+
+
+def test_env_noise_enters_where_the_evaluation_loop_puts_it():
+    """With every placement active, the env equals ``LoopEngine.run(r + d_ref, d_in, d_out)`` fed
+    the env's own per-episode draws (``env._drawn``, indexed from the episode's first step)."""
+    N, h, every, B = 40, 0.1, 10, 4
+    noise = Disturbances(reference=HeldGaussian(sigma=1.0), plant_input=HeldGaussian(sigma=3.0),
+                         plant_output=HeldGaussian(sigma=0.5, rate_hz=None))
+    env = ValveEnv(batch_size=[B], disturbances=noise, seed=21)
+    actions = gen_actions(N, B, -0.9, -0.3, seed=2)
+    td = env.reset()
+    y0, ref = env.engine.y_now().clone(), env.reference.clone()
+    d_ref, d_in, d_out = noise.at(env._drawn, torch.arange(N * every + 1), h)
+    y_seen, y_true = [env._last_y.clone()], [env.engine.y_now().clone()]
+    for a in actions:
+        td = env.step(td.set("action", a[:, None]))["next"].exclude("reward", "done", "terminated", "truncated")
+        y_seen.append(env._last_y.clone()), y_true.append(env.engine.y_now().clone())
+    ctrl = Replay(50.0 * (actions.double() + 1.0))
+    eng = LoopEngine(Plant.build("foptd", K, T, 2.5, 8.4, 3.524, h, B), ctrl, h)
+    eng.reset(y0, ref)
+    rec = eng.run(ref[:, None] + d_ref, d_in, d_out)
+    torch.testing.assert_close(torch.stack(y_true), rec.y_true[:, ::every].T, rtol=1e-9, atol=0)
+    torch.testing.assert_close(torch.stack(y_seen), rec.y[:, ::every].T, rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(td["observation"][:, 0].double(), rec.y[:, -1], rtol=1e-6, atol=0)
+    torch.testing.assert_close(td["observation"][:, 1].double(), ref + d_ref[:, -1] - rec.y[:, -1],
+                               rtol=0, atol=1e-4)
+    assert float((rec.y - rec.y_true).abs().max()) > 0.1  # the output noise did act
 
 
 class QuantisedPI(nn.Module):
@@ -525,3 +554,13 @@ def test_nonpositive_sim_dt_is_a_value_error_naming_sim_dt(sim_dt):
 def test_nonpositive_episode_steps_is_a_value_error(episode_steps):
     with pytest.raises(ValueError, match=r"episode_steps"):
         ValveEnv(episode_steps=episode_steps)
+
+
+@pytest.mark.xfail(strict=True, raises=KeyError, reason="a partial reset before any full reset indexes "
+                   "the noise tables (self._drawn[key][mask]) that only a full reset creates: KeyError "
+                   "'plant_input'. Fix: in ValveEnv._reset, treat the mask as all-True while self._drawn "
+                   "is empty (no episode drawn yet)")
+def test_first_reset_may_be_partial():
+    env = ValveEnv(batch_size=[3], disturbances=Disturbances(plant_input=HeldGaussian(sigma=1.0)), seed=0)
+    td = env.reset(TensorDict({"_reset": torch.tensor([[True], [False], [True]])}, batch_size=[3]))
+    assert bool((td["observation"][[0, 2], 0] > 21.0).all())

@@ -63,7 +63,7 @@ def test_reward_by_hand_in_range(kind, table):
 
 
 def test_hybrid_maximum_is_ten_at_zero_error():
-    e = torch.linspace(-5, 5, 10_001, dtype=torch.float64)  # includes e = 0 exactly
+    e = torch.arange(-5000, 5001, dtype=torch.float64) / 1000  # includes e = 0 exactly
     r, _ = reward(RewardConfig(kind="hybrid"), torch.full_like(e, Y_IN), e)
     assert float(r.max()) == pytest.approx(10.0, rel=1e-12)
     assert float(e[r.argmax()]) == 0.0
@@ -176,8 +176,8 @@ def test_env_flow_at_or_below_zero_is_penalised_and_terminates():
 
 
 # ----------------------------------------------------------------------------- transforms
-def _transformed(reward_cfg: RewardConfig, B=4, k=K, Tc=T, seed=3):
-    return make_env(EnvConfig(num_envs=B), reward_cfg, plant_kind="foptd", k=k, T=Tc, L=2.5, f_s=8.4,
+def _transformed(reward_cfg: RewardConfig, B=4, k=K, Tc=T, seed=3, high=80):
+    return make_env(EnvConfig(num_envs=B, reference_high=high), reward_cfg, plant_kind="foptd", k=k, T=Tc, L=2.5, f_s=8.4,
                     f_d=3.524, sim_dt=0.1, agent_dt=1.0, seed=seed)
 
 
@@ -215,8 +215,11 @@ def test_reward_transform_from_each_option(name):
 
 def test_reward_clipping_clips_and_the_return_stays_raw():
     # Hybrid rewards lie in (0, 10]: clipping to [0, 1] caps those near the reference; the -100
-    # out-of-range penalty is clipped to 0 (k = 10, T = 10 s, full open leaves the range).
-    raw, clipped = _paired_rollouts(RewardConfig(clip=[0.0, 1.0]), N=30, value=1.0, k=10.0, Tc=10.0)
+    # out-of-range penalty is clipped to 0. Reset levels in [21, 22) (reference_high = 1) start
+    # within 1 of the reference (rewards above 1 while the delay holds the flow), then k = 10,
+    # T = 10 s and full open take the flow out of range.
+    raw, clipped = _paired_rollouts(RewardConfig(clip=[0.0, 1.0]), N=30, value=1.0, k=10.0, Tc=10.0,
+                                    B=8, high=1)
     r_raw, r = raw["next", "reward"], clipped["next", "reward"]
     assert bool((r_raw == -100.0).any()) and bool((r_raw > 1.0).any())
     assert torch.equal(r, r_raw.clamp(0.0, 1.0))

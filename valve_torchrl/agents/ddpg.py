@@ -123,14 +123,20 @@ class FusedSoftUpdate(SoftUpdate):
 
 
 class _GeometricDecay:
-    """``step(frames)`` multiplies ``eps`` by ``(1 - decay)^frames``: MATLAB's variance decay.
+    """``step(frames)`` sets the noise multiplier to ``(1 - decay)^k`` after ``k`` agent steps.
 
-    TorchRL's exploration modules anneal ``eps`` linearly; MATLAB decays the noise scale
-    geometrically, ``sigma_{k+1} = sigma_k (1 - decay)``, once per agent step.
+    TorchRL's exploration modules anneal linearly; MATLAB decays the noise scale geometrically,
+    ``sigma_{k+1} = sigma_k (1 - decay)``, once per agent step. The multiplier is recomputed from
+    the step count ``decay_steps`` (a buffer, so it is checkpointed), not multiplied in place, so
+    it stays exact after millions of steps instead of accumulating float32 rounding.
     """
 
     decay: float
     _scale_name = "eps"  # the buffer that scales the added noise
+
+    def _init_decay(self, decay: float) -> None:
+        self.decay = float(decay)
+        self.register_buffer("decay_steps", torch.zeros((), dtype=torch.int64))
 
     @property
     def noise_scale(self) -> torch.Tensor:
@@ -138,7 +144,8 @@ class _GeometricDecay:
         return getattr(self, self._scale_name)
 
     def step(self, frames: int = 1) -> None:
-        self.noise_scale.data.mul_((1.0 - self.decay) ** frames)
+        self.decay_steps += int(frames)
+        self.noise_scale.data.fill_((1.0 - self.decay) ** int(self.decay_steps))
 
     def half_life(self) -> float:
         """Steps for the noise scale to halve, ``ln 0.5 / ln(1 - decay)``."""
@@ -156,7 +163,7 @@ class GeometricOU(_GeometricDecay, OrnsteinUhlenbeckProcessModule):
     def __init__(self, spec, sigma: float, theta: float, dt: float, decay: float, mu: float = 0.0):
         super().__init__(spec, eps_init=1.0, eps_end=0.0, annealing_num_steps=1, theta=theta, mu=mu,
                          sigma=sigma, dt=dt, sigma_min=None)
-        self.decay = float(decay)
+        self._init_decay(decay)
 
 
 class GeometricGaussian(_GeometricDecay, AdditiveGaussianModule):
@@ -166,7 +173,7 @@ class GeometricGaussian(_GeometricDecay, AdditiveGaussianModule):
 
     def __init__(self, spec, sigma: float, decay: float):
         super().__init__(spec, sigma_init=1.0, sigma_end=0.0, annealing_num_steps=1, mean=0.0, std=sigma)
-        self.decay = float(decay)
+        self._init_decay(decay)
 
 
 def make_exploration(actor, action_spec, kind: str, sigma_pct: float, decay: float, theta: float = 0.15,

@@ -21,8 +21,8 @@ u_{k-1}``). If the first move does not slip, the valve is still stuck at ``x_{k-
 (a - 1) fS >= x_ss_hat + (a - 1) fS``, so the second move, ``x_ss_hat - fD_hat``, is more than
 ``fD + (a - 1) fS`` below it: it slips, downward, onto ``x_ss_hat`` as soon as ``(a - 1) fS > fS -
 fD``. Hence, with exact estimates and away from the travel ends, **the valve ends exactly at
-x_ss_hat from any stuck start when a > 2 - fD/fS** (1.58 for the nominal valve). Below that bound
-(this project's default ``a = 1.5``, ``CapaciConfig``) there is a narrow band of starts, the valve stuck between
+x_ss_hat from any stuck start when a > 2 - fD/fS** (1.58 for the nominal valve; this project's
+default is ``a = 2``). Below that bound there is a narrow band of starts, the valve stuck between
 ``u_{k-1} + (a - 1) fS`` and ``x_ss_hat + fS - fD`` above the target (mirrored below), where neither
 move slips and the hold keeps the old offset until the next release. Near the travel ends the first
 move can be clipped to 0 or 100 %, which shortens the second move and can leave it inside the

@@ -21,7 +21,8 @@ rounding (tested to 1e-9), at a fraction of the per-step torch overhead: that is
 Expt-4's 2 million steps at h = 1 ms run in seconds.
 
 Controllers whose memory is not a linear filter of the error (the Capaci compensator, a PID with
-clamping anti-windup) set ``sequential = True`` and are stepped one simulator step at a time.
+clamping anti-windup) set ``sequential = True``: ``step`` is called alone at each of their sample
+instants, and the held command between instants is still advanced in chunks.
 """
 
 from __future__ import annotations
@@ -163,7 +164,7 @@ class LoopEngine:
         self.every = steps_per(controller.dt, h)
         proc = plant.process
         self.dtype, self.device = proc.Phi.dtype, proc.Phi.device
-        self.max_chunk = 1 if controller.sequential else int(max_chunk)
+        self.max_chunk = 1 if controller.sequential and self.every == 1 else int(max_chunk)
         self._chunk = min(64, self.max_chunk)
         self.proc_powers = ScanPowers(proc.Phi, self.max_chunk)
         self.m = proc.m.to(self.device).expand(plant.batch)  # whole-step delay, (B,)
@@ -290,9 +291,10 @@ class LoopEngine:
         y_meas = y_true if d_out is None else y_true + d_out
         ctrl = self.controller
 
-        if ctrl.sequential:  # K == 1
-            u = ctrl.step(r_seen[:, 0], y_meas[:, 0])[:, None]
-            C_next = self.c[:, None]
+        if ctrl.sequential:  # a sample instant alone (K == 1), or a stretch of its hold
+            at_sample = self.n % self.every == 0
+            u = ctrl.step(r_seen[:, 0], y_meas[:, 0])[:, None] if at_sample else self.u[:, None].expand(-1, K)
+            C_next = self.c[:, None].expand(-1, K, -1)
         else:
             if self.pre_Gamma is not None:
                 e = r_seen - y_meas

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from valve_torchrl.config import (
@@ -65,12 +66,17 @@ def plan_stages(cfg: TrainConfig) -> list[StageSpec]:
     return specs
 
 
-def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None) -> dict[str, Any]:
-    """Train the configured stage or curriculum into ``out_dir``; returns the summary."""
+def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None, on_start=None) -> dict[str, Any]:
+    """Train the configured stage or curriculum into ``out_dir``; returns the summary.
+
+    ``on_round`` and ``on_start`` are passed to every ``train_stage`` (instrumentation, tests).
+    """
     out_dir = Path(out_dir)
     typed: TrainConfig = OmegaConf.to_object(cfg)
     validate_train(typed)
     stages = plan_stages(typed)
+    if typed.threads:  # parallel jobs on few cores: one thread each, or OpenMP threads spin-wait
+        torch.set_num_threads(typed.threads)
     single = typed.curriculum.stages is None
     if not typed.resume:
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json"))
@@ -83,7 +89,7 @@ def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None) -> dict[st
         res = train_stage(
             typed, stage, stage_dir, init_from=prev_ckpt,
             carry_replay=typed.curriculum.carry_replay and i > 0,
-            resume=typed.resume, on_round=on_round, config_dict=config_dict,
+            resume=typed.resume, on_round=on_round, on_start=on_start, config_dict=config_dict,
         )
         summary["stages"].append({"stage": stage.name, "grade": stage.grade.name, "L": stage.L, "fS": stage.f_s,
                                   "fD": stage.f_d, "episodes": res.episodes, "budget": stage.episodes,

@@ -197,6 +197,7 @@ def train_stage(
     carry_replay: bool = False,
     resume: bool = False,
     on_round: Callable[[dict[str, Any]], None] | None = None,
+    on_start: Callable[[Any], None] | None = None,
     config_dict: dict | None = None,
 ) -> StageResult:
     """Train one stage into ``out_dir`` (``checkpoint.pt``, ``policy.pt``, ``metrics.csv``).
@@ -214,6 +215,8 @@ def train_stage(
         Continue from ``out_dir/checkpoint.pt`` (a killed run); a finished stage returns at once.
     on_round : callable, optional
         Called after each round with the counters (tests interrupt runs through it).
+    on_start : callable, optional
+        Called with the ``DDPGLoss`` once its state is restored, before any collection.
     """
     out_dir = Path(out_dir)
     ckpt_path = out_dir / "checkpoint.pt"
@@ -271,6 +274,9 @@ def train_stage(
         if counters["done"]:
             log.info("stage %s already finished (%s)", stage.name, counters["reason"])
             return _result(out_dir, counters)
+
+    if on_start is not None:
+        on_start(loss)
 
     # Create the collector: batches of collect_steps steps of every env; a round of
     # episode_steps / collect_steps batches is one episode per env, from a reset at its start.

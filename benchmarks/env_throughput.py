@@ -1,0 +1,229 @@
+"""Agent steps per second of ``ValveEnv`` against the engine it runs on and a raw torch kernel.
+
+SPEC section 6: env throughput at batch 1024, h = 0.1 s (10 plant steps per agent step), target
+>= 1e6 agent steps/s, with TorchRL's overhead <= 1.5x a raw torch plant kernel.
+
+Measured, in one run, at B = 1, 64 and 1024 on the nominal plant (L = 2.5 s, fS = 8.4, fD = 3.524),
+with uniform random actions in [-1, 1] (the valve slips at most agent steps):
+
+- ``env.step``: a loop of ``td = env.step(td.set("action", a))["next"]`` over pre-drawn actions
+  (no resets: episodes simply run on past 150 steps);
+- ``env.rollout``: ``env.rollout(n, RandomPolicy(action_spec), break_when_any_done=False)``, with
+  TorchRL's auto-reset every 150 steps (and on out-of-range flows) and the stacking of the output;
+- ``engine``: ``LoopEngine.run`` with a held command (``HeldCommand``), one call per agent step
+  of 10 plant steps, exactly as the env drives it, without TorchRL;
+- ``kernel``: a plain eager torch loop written here from SPEC section 1 (stiction valve, then the
+  exact fractional-delay FOPTD update, one simulator step at a time, batched, float64). It is
+  checked against the engine to 1e-9 before it is timed.
+
+Run: ``.venv/bin/python benchmarks/env_throughput.py`` (or ``make bench``); writes
+``benchmarks/results/env_throughput.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import median_time, setup, verdict, write_results  # noqa: E402
+
+from valve_torchrl.controllers.base import HeldCommand  # noqa: E402
+from valve_torchrl.envs import ValveEnv, action_to_command  # noqa: E402
+from valve_torchrl.plant.loop import LoopEngine, Plant  # noqa: E402
+from valve_torchrl.plant.signals import random_levels  # noqa: E402
+
+K, T, L, FS, FD = 3.8163, 156.46, 2.5, 8.4, 3.524
+H, AGENT_DT = 0.1, 1.0
+SUB = round(AGENT_DT / H)
+BATCHES = (1, 64, 1024)
+STEPS = {1: 1500, 64: 1000, 1024: 300}  # agent steps per timed call
+REPEATS = 5
+TARGET_STEPS_S = 1e6  # at B = 1024
+TARGET_OVERHEAD = 1.5  # env time / raw kernel time, at B = 1024
+
+
+def draw_actions(n: int, B: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return 2.0 * torch.rand(n, B, 1, generator=g) - 1.0
+
+
+# ----------------------------------------------------------------------------- raw kernel
+class RawKernel:
+    """SPEC section 1 per simulator step, batched float64, eager torch; no chunking, no TorchRL.
+
+    ``L = m h + d``, ``a = e^{-h/T}``:
+    ``y[n+1] = a y[n] + k(1 - e^{-(h-d)/T}) x[n-m] + k(e^{-(h-d)/T} - a) x[n-m-1]``, where ``x[n]``
+    is the stiction valve's position after command ``u[n]``; the delay line is a ring of m + 2.
+    """
+
+    def __init__(self, B: int):
+        self.m = int(math.floor(L / H + 1e-9))
+        d = L - self.m * H
+        d = 0.0 if d < 1e-9 * H else d
+        self.a = math.exp(-H / T)
+        self.b0 = K * (1.0 - math.exp(-(H - d) / T))
+        self.b1 = K * (math.exp(-(H - d) / T) - self.a)
+        self.D = self.m + 2
+        self.B = B
+
+    def reset(self, y0: torch.Tensor) -> None:
+        self.y = y0.clone()
+        self.x = y0 / K
+        self.hist = self.x[:, None].expand(-1, self.D).clone()
+        self.p = 0  # ring slot of the next x[n]
+
+    def agent_step(self, u: torch.Tensor, record: list | None = None) -> None:
+        """Hold command ``u`` (``(B,)``, %, already in [0, 100]) for ``SUB`` simulator steps."""
+        m, D, hist = self.m, self.D, self.hist
+        x, y = self.x, self.y
+        for _ in range(SUB):
+            if record is not None:
+                record.append(y)
+            e = u - x
+            x = torch.where(e.abs() > FS, u - FD * torch.sign(e), x).clamp_(0.0, 100.0)
+            hist[:, self.p] = x
+            y = self.a * y + self.b0 * hist[:, (self.p - m) % D] + self.b1 * hist[:, (self.p - m - 1) % D]
+            self.p = (self.p + 1) % D
+        self.x, self.y = x, y
+
+
+def check_kernel_against_engine() -> float:
+    """Max relative difference of the kernel's flow from the engine's over 40 agent steps."""
+    B, n = 8, 40
+    g = torch.Generator().manual_seed(1)
+    y0 = random_levels(g, B)
+    u = action_to_command(draw_actions(n, B, seed=2)[..., 0].double())
+    plant = Plant.build("foptd", K, T, L, FS, FD, H, B)
+    cmd = HeldCommand(AGENT_DT)
+    eng = LoopEngine(plant, cmd, H, max_chunk=SUB)
+    eng.reset(y0, y0)
+    r = torch.full((B, SUB), 60.0, dtype=torch.float64)
+    ys_eng = []
+    for uj in u:
+        cmd.command = uj
+        ys_eng.append(eng.run(r).y)
+    kern = RawKernel(B)
+    kern.reset(y0)
+    ys_k: list = []
+    for uj in u:
+        kern.agent_step(uj, ys_k)
+    y_eng = torch.cat(ys_eng, 1)
+    y_k = torch.stack(ys_k, 1)
+    return float(((y_k - y_eng).abs() / y_eng.abs()).max())
+
+
+# ----------------------------------------------------------------------------- runners
+def time_env_step(B: int, n: int):
+    env = ValveEnv(batch_size=[B], sim_dt=H, agent_dt=AGENT_DT, seed=0)
+    actions = draw_actions(n, B)
+
+    def run():
+        td = env.reset()
+        for a in actions:
+            td = env.step(td.set("action", a))["next"]
+
+    return median_time(run, REPEATS)
+
+
+def time_env_rollout(B: int, n: int):
+    from torchrl.envs.utils import RandomPolicy
+
+    env = ValveEnv(batch_size=[B], sim_dt=H, agent_dt=AGENT_DT, seed=0)
+    policy = RandomPolicy(env.action_spec)
+    return median_time(lambda: env.rollout(n, policy=policy, break_when_any_done=False), REPEATS)
+
+
+def time_engine(B: int, n: int):
+    plant = Plant.build("foptd", K, T, L, FS, FD, H, B)
+    cmd = HeldCommand(AGENT_DT)
+    eng = LoopEngine(plant, cmd, H, max_chunk=SUB)  # as ValveEnv builds it
+    g = torch.Generator().manual_seed(0)
+    y0, r0 = random_levels(g, B), random_levels(g, B)
+    commands = action_to_command(draw_actions(n, B)[..., 0].clamp(-1, 1).double())
+    r = r0[:, None].expand(B, SUB).clone()
+
+    def run():
+        eng.reset(y0, r0)
+        for u in commands:
+            cmd.command = u
+            eng.run(r)
+
+    return median_time(run, REPEATS)
+
+
+def time_kernel(B: int, n: int):
+    kern = RawKernel(B)
+    g = torch.Generator().manual_seed(0)
+    y0 = random_levels(g, B)
+    commands = action_to_command(draw_actions(n, B)[..., 0].clamp(-1, 1).double())
+
+    def run():
+        kern.reset(y0)
+        for u in commands:
+            kern.agent_step(u)
+
+    return median_time(run, REPEATS)
+
+
+def main() -> None:
+    setup()
+    err = check_kernel_against_engine()
+    print(f"raw kernel vs LoopEngine, 40 agent steps at B = 8: max relative flow difference {err:.2e}")
+    if err > 1e-9:
+        raise SystemExit("the raw kernel does not reproduce the engine; not timing it")
+    rows = {}
+    header = f"{'B':>5} {'variant':>12} {'agent steps/s':>14} {'us/agent step':>14}"
+    print(f"\nh = {H} s, agent dt = {AGENT_DT} s ({SUB} plant steps per agent step), nominal plant, "
+          f"{REPEATS} repeats (median)\n{header}")
+    for B in BATCHES:
+        n = STEPS[B]
+        row = {}
+        for name, fn in (("env.step", time_env_step), ("env.rollout", time_env_rollout),
+                         ("engine", time_engine), ("kernel", time_kernel)):
+            t = fn(B, n)
+            per_step = t["median_s"] / n  # seconds per batched agent step
+            row[name] = {"agent_steps": n, "timing": t, "batched_step_us": 1e6 * per_step,
+                         "agent_steps_per_s": B / per_step}
+            print(f"{B:>5} {name:>12} {B / per_step:>14.4g} {1e6 * per_step:>14.1f}")
+        for name in ("env.step", "env.rollout"):
+            row[name]["ratio_to_engine"] = row[name]["batched_step_us"] / row["engine"]["batched_step_us"]
+            row[name]["ratio_to_kernel"] = row[name]["batched_step_us"] / row["kernel"]["batched_step_us"]
+        print(f"{'':>5} ratios env.step/engine {row['env.step']['ratio_to_engine']:.2f}, "
+              f"env.step/kernel {row['env.step']['ratio_to_kernel']:.2f}, "
+              f"env.rollout/engine {row['env.rollout']['ratio_to_engine']:.2f}, "
+              f"env.rollout/kernel {row['env.rollout']['ratio_to_kernel']:.2f}")
+        rows[str(B)] = row
+
+    big = rows[str(BATCHES[-1])]
+    targets = {}
+    print(f"\nTargets at B = {BATCHES[-1]} (SPEC section 6; reference: raw torch kernel ~1.9e6 agent steps/s):")
+    for name in ("env.step", "env.rollout"):
+        sps, ratio = big[name]["agent_steps_per_s"], big[name]["ratio_to_kernel"]
+        targets[name] = {
+            "agent_steps_per_s": sps, "target_agent_steps_per_s": TARGET_STEPS_S,
+            "meets_throughput": sps >= TARGET_STEPS_S,
+            "overhead_vs_kernel": ratio, "target_overhead_vs_kernel": TARGET_OVERHEAD,
+            "meets_overhead": ratio <= TARGET_OVERHEAD,
+        }
+        print(f"  {name:>11}: {sps:.3g} agent steps/s (target >= {TARGET_STEPS_S:.0e}: "
+              f"{verdict(sps, TARGET_STEPS_S, True)}); {ratio:.2f}x the raw kernel "
+              f"(target <= {TARGET_OVERHEAD}x: {verdict(ratio, TARGET_OVERHEAD, False)})")
+    print(f"  raw kernel: {big['kernel']['agent_steps_per_s']:.3g} agent steps/s; "
+          f"engine: {big['engine']['agent_steps_per_s']:.3g}")
+    path = write_results("env_throughput", {
+        "settings": {"sim_dt": H, "agent_dt": AGENT_DT, "plant_steps_per_agent_step": SUB,
+                     "plant": {"k": K, "T": T, "L": L, "fS": FS, "fD": FD}, "batches": list(BATCHES),
+                     "repeats": REPEATS, "actions": "uniform in [-1, 1]"},
+        "kernel_check_max_rel_diff": err,
+        "results": rows,
+        "targets": targets,
+    })
+    print(f"\nwrote {path}")
+
+
+if __name__ == "__main__":
+    main()

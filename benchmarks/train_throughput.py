@@ -1,0 +1,167 @@
+"""Gradient updates/s at batch 64 with the paper's networks, lever by lever, and frames/s in training.
+
+In one run, on the same replay contents:
+
+- ``plain_torchrl``: the reference, a straightforward loop over TorchRL's pieces:
+  ``TensorDictReplayBuffer.sample``, eager ``DDPGLoss``, two ``Adam`` optimisers and
+  ``SoftUpdate.step``;
+- the levers, added one at a time: fused Adam (one optimiser, two groups), the fused soft update
+  (one ``_foreach_lerp_``), sampling by direct index into the storage, ``torch.compile`` of the
+  loss forward and backward (guards on tensors only);
+- ``project``: ``training.stage._make_update`` as training uses it;
+- ``training``: frames/s and updates/s of ``train_stage`` on grade I.1 at UTD 1 and at the default
+  UTD, compile included (warm: the compile cost is reported separately).
+
+Target (SPEC section 6): >= 1000 updates/s on 2 cores; references on this machine class:
+Stable-Baselines3 DDPG about 450/s, a plain TorchRL DDPGLoss loop about 375/s.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+
+import torch
+from _common import median_time, setup, verdict, write_results
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.objectives import SoftUpdate
+
+from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
+from valve_torchrl.config import GradeConfig, TrainConfig
+from valve_torchrl.envs.valve_env import ValveEnv
+from valve_torchrl.training.stage import _LOSS_KEYS, StageSpec, _make_update, train_stage
+
+N_UPDATES = 2000
+BATCH = 64
+
+
+def _replay(n: int = 50_000) -> TensorDictReplayBuffer:
+    g = torch.Generator().manual_seed(0)
+    data = TensorDict({
+        "observation": torch.randn(n, 3, generator=g), "action": torch.rand(n, 1, generator=g) * 2 - 1,
+        ("next", "observation"): torch.randn(n, 3, generator=g), ("next", "reward"): torch.rand(n, 1, generator=g),
+        ("next", "done"): torch.zeros(n, 1, dtype=torch.bool), ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+    }, [n])
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(n), batch_size=BATCH)
+    rb.extend(data)
+    return rb
+
+
+def _nets():
+    torch.manual_seed(0)
+    spec = ValveEnv(batch_size=[1]).action_spec_unbatched
+    actor, critic = make_actor(spec, [3], "tanh"), make_critic([50, 25], 25)
+    loss, fused_soft = make_loss(actor, critic, 0.9, 1e-3)
+    ap = list(loss.actor_network_params.values(True, True))
+    cp = list(loss.value_network_params.values(True, True))
+    return loss, fused_soft, ap, cp
+
+
+def _plain_loop(rb):
+    """Everything as TorchRL's examples write it."""
+    loss, _, ap, cp = _nets()
+    soft = SoftUpdate(loss, tau=1e-3)
+    oa, oc = torch.optim.Adam(ap, lr=1e-4), torch.optim.Adam(cp, lr=1e-3)
+
+    def step():
+        out = loss(rb.sample())
+        (out["loss_actor"] + out["loss_value"]).backward()
+        torch.nn.utils.clip_grad_norm_(ap, 1.0)
+        torch.nn.utils.clip_grad_norm_(cp, 1.0)
+        oa.step(), oc.step(), oa.zero_grad(), oc.zero_grad()
+        soft.step()
+
+    return step
+
+
+def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, direct: bool, compile: bool):
+    loss, fsoft, ap, cp = _nets()
+    soft = fsoft if fused_soft else SoftUpdate(loss, tau=1e-3)
+    if fused_adam:
+        optim = torch.optim.Adam([{"params": ap, "lr": 1e-4}, {"params": cp, "lr": 1e-3}], fused=True)
+    else:
+        optim = _TwoAdam(ap, cp)
+    update = _make_update(loss, optim, soft, ap, cp, 1.0, compile)
+
+    def sample():
+        if direct:
+            return rb.storage[torch.randint(len(rb), (BATCH,))]
+        return rb.sample().select(*_LOSS_KEYS)
+
+    return lambda: update(sample())
+
+
+class _TwoAdam:
+    """Two plain Adam optimisers behind one ``step``/``zero_grad`` (the lever's baseline)."""
+
+    def __init__(self, ap, cp):
+        self.opts = (torch.optim.Adam(ap, lr=1e-4), torch.optim.Adam(cp, lr=1e-3))
+
+    def step(self):
+        for o in self.opts:
+            o.step()
+
+    def zero_grad(self, set_to_none=True):
+        for o in self.opts:
+            o.zero_grad(set_to_none=set_to_none)
+
+
+def _rate(step, n=N_UPDATES) -> dict:
+    t = median_time(lambda: [step() for _ in range(n)], repeats=3, warmup=1)
+    return {"updates_per_s": n / t["median_s"], "ms_per_update": 1e3 * t["median_s"] / n}
+
+
+def _training(utd: float, episodes: int = 100) -> dict:
+    cfg = TrainConfig()
+    cfg.agent.utd = utd
+    cfg.train.progress = False
+    cfg.logger.kind = "none"
+    cfg.train.validate_every = 10_000
+    grade = GradeConfig(name="I_1", L=0.1, friction=0.1, episodes=episodes)
+    spec = StageSpec("bench", grade, episodes, L=0.1, f_s=0.84, f_d=0.3524)
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        res = train_stage(cfg, spec, d)
+        wall = time.perf_counter() - t0
+    return {"utd": utd, "episodes": res.episodes, "frames": res.frames, "updates": res.updates, "wall_s": wall,
+            "frames_per_s": res.frames / wall, "updates_per_s": res.updates / wall}
+
+
+def main() -> dict:
+    setup()
+    rb = _replay()
+    results = {"plain_torchrl": _rate(_plain_loop(rb))}
+    levers = [
+        ("+ fused Adam", dict(fused_adam=True, fused_soft=False, direct=False, compile=False)),
+        ("+ fused soft update", dict(fused_adam=True, fused_soft=True, direct=False, compile=False)),
+        ("+ direct storage index", dict(fused_adam=True, fused_soft=True, direct=True, compile=False)),
+        ("+ torch.compile (project)", dict(fused_adam=True, fused_soft=True, direct=True, compile=True)),
+    ]
+    for name, kw in levers:
+        t0 = time.perf_counter()
+        step = _lever_loop(rb, **kw)
+        step()  # the first call compiles
+        results[name] = {**_rate(step), "first_call_s": time.perf_counter() - t0}
+    _training(1.0, episodes=50)  # warm the compile caches
+    results["training_utd_1"] = _training(1.0)
+    results["training_utd_default"] = _training(TrainConfig().agent.utd)
+    best = results["+ torch.compile (project)"]["updates_per_s"]
+    ref = results["plain_torchrl"]["updates_per_s"]
+    results["target_updates_per_s"] = 1000.0
+    results["speedup_vs_plain"] = best / ref
+    print(f"{'variant':32s} {'updates/s':>10s} {'ms/update':>10s}")
+    for name in ("plain_torchrl", *(n for n, _ in levers)):
+        r = results[name]
+        print(f"{name:32s} {r['updates_per_s']:10.0f} {r['ms_per_update']:10.3f}")
+    print(f"project vs plain TorchRL: {best / ref:.2f}x; target >= 1000/s: {verdict(best, 1000, True)}")
+    for k in ("training_utd_1", "training_utd_default"):
+        r = results[k]
+        print(f"{k}: utd {r['utd']}, {r['frames_per_s']:.0f} frames/s, {r['updates_per_s']:.0f} updates/s "
+              f"({r['episodes']} episodes in {r['wall_s']:.1f} s)")
+    write_results("train_throughput", results)
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,21 @@
+# python -m valve_torchrl.report                                   (runs/reproduce/report.{md,html})
+# python -m valve_torchrl.report seeds_dir=runs/reproduce-seeds    (the seeds aggregate first, embedded)
+# python -m valve_torchrl.report seeds_dir=runs/reproduce-seeds reproduce_dir=null   (the aggregate alone)
+# Schema: valve_torchrl.reporting.report.ReportConfig.
+defaults:
+  - base_report
+  - _self_
+
+reproduce_dir: runs/reproduce   # null: no report, only the aggregate
+seeds_dir: null                 # a seeds study: evaluate its policies into <seeds_dir>/aggregate/
+out_md: null                    # null: <reproduce_dir>/report.md
+out_html: null                  # null: <reproduce_dir>/report.html
+experiments: [expt1_constant, expt2_benchmark, expt5_arbitrary]   # the aggregate's experiments
+eval_overrides: []              # extra evaluate overrides for the aggregate; quote ones with "=":
+                                #   'eval_overrides=["sim.duration=400"]'
+
+hydra:
+  run:
+    dir: ${first_set:${reproduce_dir},${seeds_dir}}/.report_logs/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

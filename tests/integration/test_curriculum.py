@@ -1,0 +1,100 @@
+"""Graded Learning: chained stages, resume across stages, promotion, and refused curricula."""
+
+import pytest
+import torch
+
+from valve_torchrl.config import ConfigError
+from valve_torchrl.training.checkpoint import load_checkpoint
+from valve_torchrl.training.curriculum import run_training
+from valve_torchrl.training.stage import _promotion
+
+TWO = ["curriculum=graded", "curriculum.stages=[{grade:I_1,episodes:20},{grade:II,episodes:20}]",
+       "env.num_envs=10", "agent.compile=false", "train.progress=false", "train.validate_every=20",
+       "train.checkpoint_every=10", "logger=none"]
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_two_stages_chain_their_checkpoints(compose_cfg, tmp_path):
+    starts = []
+    run_training(compose_cfg("train", TWO), tmp_path,
+                 on_start=lambda loss: starts.append({k: v.clone() for k, v in loss.state_dict().items()}))
+    s1, s2 = tmp_path / "stages" / "01_I_1", tmp_path / "stages" / "02_II"
+    for d in (s1, s2):
+        assert (d / "checkpoint.pt").is_file() and (d / "policy.pt").is_file() and (d / "metrics.csv").is_file()
+    assert (tmp_path / "policy.pt").read_bytes() == (s2 / "policy.pt").read_bytes()
+    assert (tmp_path / "learning_curves.png").is_file()
+    end1 = load_checkpoint(s1 / "checkpoint.pt")
+    for k, v in end1["loss"].items():  # stage 2 starts where stage 1 ended, targets included
+        assert torch.equal(starts[1][k], v), k
+    assert any(not torch.equal(starts[0][k], v) for k, v in end1["loss"].items())
+    # The exploration state carries over: stage 2's sigma continues stage 1's decay.
+    end2 = load_checkpoint(s2 / "checkpoint.pt")
+    assert int(end2["exploration"]["decay_steps"]) == 2 * int(end1["exploration"]["decay_steps"])
+
+
+def test_resume_in_stage_two_matches_an_uninterrupted_run(compose_cfg, tmp_path):
+    run_training(compose_cfg("train", TWO), tmp_path / "whole")
+
+    def kill(counters):
+        if counters["episodes"] == 10 and counters["frames"] > 0 and len(counters["returns"]) == 10:
+            kill.calls += 1
+            if kill.calls == 2:  # the second stage's first checkpoint
+                raise Interrupt
+
+    kill.calls = 0
+    with pytest.raises(Interrupt):
+        run_training(compose_cfg("train", TWO), tmp_path / "killed", on_round=kill)
+    run_training(compose_cfg("train", [*TWO, "resume=true"]), tmp_path / "killed")
+    a = load_checkpoint(tmp_path / "whole" / "stages" / "02_II" / "checkpoint.pt")["loss"]
+    b = load_checkpoint(tmp_path / "killed" / "stages" / "02_II" / "checkpoint.pt")["loss"]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_promotion_rule_on_a_stubbed_return_sequence():
+    rets = [float(i) for i in range(100)]  # mean of the last 50 at episode n is n - 25.5
+    assert _promotion(rets[:49], 10.0, 50) is None  # not before the window is full
+    assert _promotion(rets[:50], 24.5, 50) is not None  # mean(0..49) = 24.5 reaches it
+    assert _promotion(rets[:50], 24.6, 50) is None
+    assert _promotion(rets[:60], 34.5, 50) is not None and _promotion(rets[:59], 34.5, 50) is None
+    assert _promotion(rets, None, 50) is None
+
+
+def test_promotion_ends_a_stage_early_and_says_why(compose_cfg, tmp_path):
+    over = [*TWO, "curriculum.stages=[{grade:I_1,episodes:60,promote_at:-1000},{grade:II,episodes:10}]",
+            "curriculum.promote_window=20"]
+    summary = run_training(compose_cfg("train", over), tmp_path)
+    first = summary["stages"][0]
+    assert first["promoted"] and first["episodes"] == 20  # the first full window already qualifies
+    assert "reached promote_at = -1000" in first["reason"]
+    assert summary["stages"][1]["episodes"] == 10
+
+
+@pytest.mark.parametrize(("override", "match"), [
+    ("curriculum.stages=[{grade:I_1,episodes:10},{grade:VII,episodes:10}]", r"unknown grade 'VII'; options are"),
+    ("curriculum.stages=[]", r"curriculum.stages must hold at least one stage"),
+    ("curriculum.stages=[{grade:I_1,episodes:-5}]", r"curriculum.stages\[0\].episodes must be >= 1, got -5"),
+    ("curriculum.budget_scale=0", r"curriculum.budget_scale must be > 0"),
+])
+def test_bad_curriculum_is_refused_before_training(override, match, compose_cfg, tmp_path):
+    with pytest.raises(ConfigError, match=match):
+        run_training(compose_cfg("train", [*TWO, override]), tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_graded_and_direct_budgets(compose_cfg):
+    from omegaconf import OmegaConf
+
+    from valve_torchrl.training.curriculum import plan_stages
+
+    graded = plan_stages(OmegaConf.to_object(compose_cfg("train", ["curriculum=graded"])))
+    direct = plan_stages(OmegaConf.to_object(compose_cfg("train", ["curriculum=direct"])))
+    assert [s.grade.name for s in graded] == ["I_1", "I_2", "II", "III", "IV", "V", "VI"]
+    assert [s.episodes for s in graded] == [930, 2000, 1000, 1000, 1000, 500, 2000]
+    assert sum(s.episodes for s in graded) == 8430 == sum(s.episodes for s in direct)
+    assert [(s.L, round(s.f_s, 4), round(s.f_d, 4)) for s in graded][3] == (1.5, 4.2, 1.762)
+    quick = plan_stages(OmegaConf.to_object(compose_cfg("train", ["curriculum=graded", "curriculum.budget_scale=0.05"])))
+    assert [s.episodes for s in quick] == [47, 100, 50, 50, 50, 25, 100]

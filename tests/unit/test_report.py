@@ -1,0 +1,309 @@
+"""The report builder on the fixture reproduce directory (tests/fixtures/reproduce, real numbers).
+
+The fixture (rebuilt by tests/fixtures/make_reproduce_fixture.py) lacks expt3b, expt3c and
+expt4, has no capaci in expt5 and no provenance.json, so the "not run" paths run on real files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from valve_torchrl.reporting import report as R
+from valve_torchrl.reporting.findings import VERDICTS, evaluate_findings
+
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "reproduce"
+MISSING = ("expt3b_noise_plant_input", "expt3c_noise_plant_output", "expt4_vibration")
+
+
+def load(rel: str):
+    return json.loads((FIXTURE / rel).read_text())
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A copy of the fixture with its report built at the default places: (dir, md, html)."""
+    root = tmp_path_factory.mktemp("report") / "reproduce"
+    shutil.copytree(FIXTURE, root)
+    md_path = R.build_report(root)
+    return root, md_path.read_text(), (root / "report.html").read_text()
+
+
+def table_after(md: str, heading: str) -> list[list[str]]:
+    """The rows (header first, separator dropped) of the first table after a heading line."""
+    lines = md.splitlines()
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("#") and heading in ln)
+    while not lines[i].startswith("|"):
+        i += 1
+    rows = []
+    while i < len(lines) and lines[i].startswith("|"):
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", lines[i].strip().strip("|"))]
+        if not all(re.fullmatch(r"-+", c) for c in cells):
+            rows.append(cells)
+        i += 1
+    return rows
+
+
+def as_dict(rows: list[list[str]]) -> dict[str, dict[str, str]]:
+    header = rows[0]
+    return {r[0]: dict(zip(header, r, strict=True)) for r in rows[1:]}
+
+
+def close(cell: str, value) -> bool:
+    if value is None:
+        return cell == "n/a"
+    return float(cell) == pytest.approx(float(value), rel=1e-3, abs=1e-9)
+
+
+# --------------------------------------------------------------------- the numbers
+@pytest.mark.parametrize("expt", ["expt1_constant", "expt2_benchmark", "expt3a_noise_reference", "expt5_arbitrary"])
+def test_single_case_tables_come_from_metrics_json(built, expt):
+    _, md, _ = built
+    table = as_dict(table_after(md, f"(`{expt}`)"))
+    truth = load(f"eval/{expt}/metrics.json")
+    for ctrl, metrics in truth.items():
+        for key in R.METRIC_COLUMNS:
+            assert close(table[ctrl][key], metrics[key]), (expt, ctrl, key)
+    for ctrl in set(R.CONTROLLERS) - set(truth):  # expt5 has no capaci
+        assert set(list(table[ctrl].values())[1:]) == {R.NOT_RUN}
+
+
+@pytest.mark.parametrize("expt, case", [("expt1_doe", "L_high_friction_low"), ("expt1_doe", "L_low_friction_low"),
+                                        ("expt6_perturbation", "benchmark_low")])
+def test_case_tables_come_from_metrics_json(built, expt, case):
+    _, md, _ = built
+    table = as_dict(table_after(md, f"Case `{case}`"))
+    truth = load(f"eval/{expt}/metrics.json")[case]
+    for ctrl, metrics in truth.items():
+        for key in ("iae", "overshoot_pct", "valve_travel", "valve_reversals", "control_tv"):
+            assert close(table[ctrl][key], metrics[key]), (case, ctrl, key)
+
+
+@pytest.mark.parametrize("expt", MISSING)
+def test_missing_experiments_are_not_run_rows(built, expt):
+    _, md, _ = built
+    table = as_dict(table_after(md, f"(`{expt}`)"))
+    assert set(table) == set(R.CONTROLLERS)
+    assert all(set(list(row.values())[1:]) == {R.NOT_RUN} for row in table.values())
+    assert f"`eval/{expt}/metrics.json` is missing" in md
+
+
+def test_grades_table(built):
+    _, md, _ = built
+    table = as_dict(table_after(md, "Graded Learning"))
+    training = load("train/training.json")
+    stage = next(s for s in training["stages"] if s["grade"] == "I_2")
+    row = table["I.2"]
+    assert (row["paper episodes"], row["paper time (h)"]) == ("2000", "12.35")
+    assert int(row["our episodes"]) == stage["episodes"]
+    assert close(row["our wall time (s)"], stage["wall_s"])
+    assert close(row["our wall time (min)"], stage["wall_s"] / 60)
+    assert close(row["speed-up (x)"], 12.35 * 3600 / stage["wall_s"])
+    total = table["Total"]
+    assert (total["paper episodes"], total["paper time (h)"]) == ("8430", "39.05")
+    assert int(total["our episodes"]) == sum(s["episodes"] for s in training["stages"])
+    assert close(total["our wall time (s)"], sum(s["wall_s"] for s in training["stages"]))
+    assert [r for r in table if r != "Total"] == [label for _, label, _, _ in R.PAPER_GRADES]
+
+
+def test_stability_table(built):
+    _, md, _ = built
+    table = as_dict(table_after(md, "### Stability"))
+    ddpg, pid = load("stability/ddpg/stability.json"), load("stability/pid/stability.json")
+    fit = table["plant fit P (%)"]
+    assert fit["paper"] == "97.15"
+    assert close(fit["ddpg"], ddpg["P"]["fit_percent"]) and close(fit["pid"], pid["P"]["fit_percent"])
+    assert close(table["plant MSE"]["paper"], 0.7921)
+    gm, pm = table["gain margin (dB)"], table["phase margin (deg)"]
+    assert (gm["paper"], pm["paper"]) == ("10.9", "68")
+    # The fixture's PID loop has no phase crossover and its DDPG loop no gain crossover.
+    assert pid["gm_infinite"] and gm["pid"] == "\u221e"
+    assert close(gm["ddpg"], ddpg["gm_db"])
+    assert ddpg["pm_infinite"] and pm["ddpg"] == "\u221e"
+    assert close(pm["pid"], pid["pm_deg"])
+
+
+def test_findings_table_matches_the_rules(built):
+    root, md, _ = built
+    rows = table_after(md, "## Findings")
+    assert rows[0] == ["claim", "our numbers", "verdict"]
+    res = R.load_results(root)
+    expected = evaluate_findings(res.experiments, res.traces)
+    assert len(rows) - 1 == len(expected)
+    for row, f in zip(rows[1:], expected, strict=True):
+        assert row[0] == f.claim and row[2] == f"**{f.verdict}**"
+        assert f.verdict in VERDICTS
+    verdicts = {f.key: f.verdict for f in expected}
+    assert verdicts["expt3b_noise_plant_input"] == "not run"
+    assert verdicts["expt1_pid"] != "not run"  # Expt-1 ran: judged on its numbers
+
+
+def test_sections_and_headings(built):
+    _, md, _ = built
+    headings = [ln for ln in md.splitlines() if ln.startswith("#")]
+    for h in ("# Reproduction report", "## Results beside the paper", "### Experiments",
+              "### Graded Learning", "### Stability", "## Findings", "## Seeds aggregate", "## Provenance"):
+        assert any(x.startswith(h) for x in headings), h
+    for e in R.EXPERIMENTS:
+        assert any(f"(`{e.name}`)" in x for x in headings), e.name
+        for case in e.cases:
+            assert f"##### Case `{case}`" in headings
+
+
+# ----------------------------------------------------------------------- links, html
+def test_every_link_points_to_an_existing_file(built):
+    root, md, _ = built
+    links = re.findall(r"!?\[[^\]]*\]\(([^)]+)\)", md)
+    assert links
+    for link in links:
+        assert not link.startswith(("http:", "https:", "/")), link
+        assert (root / link).is_file(), link
+    # Every figure of the fixture that the report knows about is shown.
+    shown = {Path(link).name for link in links}
+    for png in ("expt1_constant.png", "expt1_doe_grid.png", "expt6_perturbation_grid.png", "benchmark_low.png",
+                "learning_curves.png", "stability_bode.png", "stability_step.png"):
+        assert png in shown
+
+
+def test_html_is_self_contained(built):
+    _, md, html = built
+    n_images = len(re.findall(r"^!\[", md, flags=re.M))
+    assert html.count('src="data:image/png;base64,') == n_images > 0
+    assert "http://" not in html and "https://" not in html
+    assert re.findall(r'src="(?!data:)', html) == []
+    assert re.findall(r'href="(?!#)', html) == []
+    assert "<table>" in html and "<h2" in html
+
+
+def test_markdown_to_html_subset(tmp_path):
+    md = ("# T <x>\n\nsome `a|b` and **bold** and *it* and [f](file.txt)\n\n"
+          "| a | b |\n| --- | --- |\n| 1 \\| 2 | <script> |\n\n- one\n- two\n\n![missing](nope.png)\n")
+    html = R.markdown_to_html(md, tmp_path)
+    assert '<h1 id="t-x">T &lt;x&gt;</h1>' in html
+    assert "<code>a|b</code>" in html and "<strong>bold</strong>" in html and "<em>it</em>" in html
+    assert "<td>1 | 2</td>" in html and "&lt;script&gt;" in html and "<script>" not in html
+    assert "<ul><li>one</li><li>two</li></ul>" in html
+    assert "href" not in html and "missing figure" in html
+
+
+# ----------------------------------------------------------------- missing inputs
+def test_empty_directory_is_all_not_run(tmp_path):
+    md = R.build_report(tmp_path).read_text()
+    assert "![" not in md
+    for e in R.EXPERIMENTS:
+        if not e.cases:
+            rows = as_dict(table_after(md, f"(`{e.name}`)"))
+            assert all(set(list(r.values())[1:]) == {R.NOT_RUN} for r in rows.values())
+    grades = as_dict(table_after(md, "Graded Learning"))
+    assert grades["I.1"]["our episodes"] == R.NOT_RUN and grades["I.1"]["paper episodes"] == "930"
+    stab = as_dict(table_after(md, "### Stability"))
+    assert stab["plant fit P (%)"]["ddpg"] == R.NOT_RUN and stab["plant fit P (%)"]["paper"] == "97.15"
+    findings = table_after(md, "## Findings")[1:]
+    assert {r[2] for r in findings} == {"**not run**"}
+    prov = as_dict(table_after(md, "## Provenance"))
+    assert prov["total wall time"]["value"] == R.NOT_RUN
+    assert (tmp_path / "report.html").is_file()
+
+
+def test_missing_stability_and_figure(tmp_path):
+    root = tmp_path / "r"
+    shutil.copytree(FIXTURE, root)
+    shutil.rmtree(root / "stability" / "ddpg")
+    (root / "eval" / "expt2_benchmark" / "expt2_benchmark.png").unlink()
+    md = R.build_report(root).read_text()
+    stab = as_dict(table_after(md, "### Stability"))
+    assert stab["gain margin (dB)"]["ddpg"] == R.NOT_RUN
+    assert stab["gain margin (dB)"]["pid"] == "\u221e"
+    assert "expt2_benchmark.png" not in md
+    assert "stability/ddpg" not in re.sub(r"`[^`]*`", "", md)  # no link, only the note
+
+
+def test_no_reproduce_dir_raises(tmp_path):
+    with pytest.raises(FileNotFoundError, match="reproduce_dir"):
+        R.build_report(tmp_path / "absent")
+    with pytest.raises(ValueError, match="both null"):
+        R.run_report(None, None)
+    with pytest.raises(FileNotFoundError, match="no train/"):
+        R.run_report(tmp_path)
+
+
+# ----------------------------------------------------------------------- provenance
+def test_provenance_from_training_json_without_provenance(built):
+    _, md, _ = built
+    prov = as_dict(table_after(md, "## Provenance"))
+    training = load("train/training.json")
+    assert prov["seed"]["value"] == str(training["seed"])
+    assert "training only" in prov["total wall time"]["value"]
+    assert close(prov["total wall time"]["value"].split()[0], training["wall_s"])
+    digest = hashlib.sha256((FIXTURE / "train" / ".hydra" / "config.yaml").read_bytes()).hexdigest()
+    assert prov["config hash (sha256 of `train/.hydra/config.yaml`)"]["value"] == digest
+    for pkg in ("python", "torch", "torchrl", "tensordict", "hydra-core", "omegaconf", "control", "numpy",
+                "scipy", "platform"):
+        assert pkg in prov
+
+
+def test_write_provenance_merges_and_is_reported(tmp_path):
+    root = tmp_path / "r"
+    shutil.copytree(FIXTURE, root)
+    R.write_provenance(root, {"train": 100.0}, started="2026-01-01T00:00:00+00:00",
+                       finished="2026-01-01T00:01:40+00:00")
+    path = R.write_provenance(root, {"eval": 20.0, "train": 110.0}, finished="2026-01-01T00:02:30+00:00")
+    doc = json.loads(path.read_text())
+    assert doc["started"] == "2026-01-01T00:00:00+00:00"  # the first call's start is kept
+    assert doc["wall_s"] == 150.0
+    assert doc["steps"] == {"train": 110.0, "eval": 20.0} and doc["steps_wall_s"] == 130.0
+    assert doc["versions"]["torch"] and doc["versions"]["python"]
+    md = R.build_report(root).read_text()
+    prov = as_dict(table_after(md, "## Provenance"))
+    assert prov["total wall time"]["value"].startswith("150 s")
+    assert "recorded by the pipeline" in md
+    assert prov["started"]["value"] == "2026-01-01T00:00:00+00:00"
+    assert "| train | 110 |" in md and "| eval | 20 |" in md
+
+
+def test_write_provenance_default_start_is_finish_minus_steps(tmp_path):
+    doc = json.loads(R.write_provenance(tmp_path, {"a": 30.0, "b": 30.0},
+                                        finished="2026-01-01T01:00:00").read_text())
+    assert doc["started"] == "2026-01-01T00:59:00+00:00" and doc["wall_s"] == 60.0
+
+
+# ------------------------------------------------------------------------ aggregate
+def test_seeds_aggregate_is_embedded(tmp_path):
+    root = tmp_path / "reproduce"
+    shutil.copytree(FIXTURE, root)
+    agg = tmp_path / "reproduce-seeds" / "aggregate" / "aggregate.md"
+    agg.parent.mkdir(parents=True)
+    agg.write_text("# Seeds aggregate\n\n## `expt2_benchmark`\n\n| arm | IAE |\n| --- | --- |\n| graded | 12 |\n")
+    md = R.build_report(root).read_text()  # found beside the run: <reproduce_dir>-seeds
+    assert "### `expt2_benchmark`" in md and "| graded | 12 |" in md
+    assert md.count("Seeds aggregate") == 1
+
+
+# ------------------------------------------------------------------------ contracts
+def test_constants_agree_with_their_sources():
+    from valve_torchrl.analysis.stability import PAPER
+    from valve_torchrl.plant.metrics import METRIC_KEYS
+
+    assert R.METRIC_COLUMNS == METRIC_KEYS
+    assert {k: PAPER[k] for k in R.PAPER_STABILITY} == R.PAPER_STABILITY
+    assert sum(e for *_, e, _ in R.PAPER_GRADES) == R.PAPER_TOTAL[0]
+    assert sum(h for *_, h in R.PAPER_GRADES) == pytest.approx(R.PAPER_TOTAL[1])
+
+
+def test_report_config_composes(compose_cfg):
+    cfg = compose_cfg("report", ["seeds_dir=runs/reproduce-seeds", "reproduce_dir=null"])
+    assert cfg.reproduce_dir is None and cfg.seeds_dir == "runs/reproduce-seeds"
+    assert list(cfg.experiments) == ["expt1_constant", "expt2_benchmark", "expt5_arbitrary"]
+
+
+def test_run_report_builds_into_the_run(tmp_path):
+    root = tmp_path / "r"
+    shutil.copytree(FIXTURE, root)
+    out = R.run_report(root)
+    assert out == {"aggregate": None, "report": root / "report.md"}
+    assert (root / "report.html").is_file()
