@@ -21,6 +21,7 @@ SEEDS ?= 0,1,2,3,4
 SEEDS_DIR ?= runs/reproduce-seeds
 EXPERIMENTS := expt1_constant,expt1_doe,expt2_benchmark,expt3a_noise_reference,expt3b_noise_plant_input,expt3c_noise_plant_output,expt4_vibration,expt5_arbitrary,expt6_perturbation
 QUIET := train.progress=false
+TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(REPRO) --step
 
 help: ## List the targets
 	@grep -hE '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-18s\033[0m %s\n", $$1, $$2}'
@@ -65,23 +66,24 @@ reproduce-quick: $(STAMP) ## The same pipeline at curriculum.budget_scale=0.05 (
 
 reproduce-train: $(REPRO)/train/policy.pt ## Pipeline step 1: the graded curriculum
 $(REPRO)/train/policy.pt: | $(STAMP)
-	$(BIN)/python -m valve_torchrl.train curriculum=graded curriculum.budget_scale=$(SCALE) seed=$(SEED) \
+	$(TIMED) train -- $(BIN)/python -m valve_torchrl.train curriculum=graded curriculum.budget_scale=$(SCALE) seed=$(SEED) \
 	  $(QUIET) hydra.run.dir=$(REPRO)/train
 
 reproduce-eval: $(REPRO)/eval/.done ## Pipeline step 2: every experiment with ddpg, pid and capaci
 $(REPRO)/eval/.done: $(REPRO)/train/policy.pt
-	$(BIN)/python -m valve_torchrl.evaluate -m experiment=$(EXPERIMENTS) controllers=[pid,ddpg,capaci] \
+	$(TIMED) evaluate -- $(BIN)/python -m valve_torchrl.evaluate -m experiment=$(EXPERIMENTS) controllers=[pid,ddpg,capaci] \
 	  policy=$(REPRO)/train/policy.pt hydra.sweep.dir=$(REPRO)/eval 'hydra.sweep.subdir=$${experiment}'
 	touch $@
 
 reproduce-stability: $(REPRO)/stability/.done ## Pipeline step 3: stability of the policy and the PID
 $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
-	$(BIN)/python -m valve_torchrl.stability policy=$(REPRO)/train/policy.pt hydra.run.dir=$(REPRO)/stability/ddpg
-	$(BIN)/python -m valve_torchrl.stability controller=pid hydra.run.dir=$(REPRO)/stability/pid
+	$(TIMED) stability_ddpg -- $(BIN)/python -m valve_torchrl.stability policy=$(REPRO)/train/policy.pt \
+	  hydra.run.dir=$(REPRO)/stability/ddpg
+	$(TIMED) stability_pid -- $(BIN)/python -m valve_torchrl.stability controller=pid hydra.run.dir=$(REPRO)/stability/pid
 	touch $@
 
 reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done ## Pipeline step 4: report.md and report.html
-	$(BIN)/python -m valve_torchrl.report reproduce_dir=$(REPRO)
+	$(TIMED) report -- $(BIN)/python -m valve_torchrl.report reproduce_dir=$(REPRO)
 
 reproduce-seeds: $(STAMP) ## Both arms x 5 seeds, then their aggregate table (runs/reproduce-seeds)
 	test -d $(SEEDS_DIR)/train || $(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) \

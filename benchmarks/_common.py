@@ -56,6 +56,7 @@ def machine_info() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "cpu_usable": usable,
         "torch_threads": torch.get_num_threads(),
+        "load_average_1_5_15min": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "platform": platform.platform(),
         "python": sys.version.split()[0],
         "torch": torch.__version__,
@@ -78,6 +79,25 @@ def median_time(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> dic
         fn()
         times.append(time.perf_counter() - t0)
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "all_s": times}
+
+
+def interleaved_times(fns: dict[str, Callable[[], Any]], repeats: int = 5, warmup: int = 1) -> dict[str, dict]:
+    """``median_time`` for several variants, run in turn within each repeat.
+
+    On a shared machine the load drifts; interleaving exposes every variant to the same drift, so
+    their ratios stay meaningful even when the absolute figures move.
+    """
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "all_s": ts}
+            for name, ts in times.items()}
 
 
 def write_results(name: str, results: dict[str, Any]) -> Path:

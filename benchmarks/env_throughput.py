@@ -14,7 +14,11 @@ with uniform random actions in [-1, 1] (the valve slips at most agent steps):
   of 10 plant steps, exactly as the env drives it, without TorchRL;
 - ``kernel``: a plain eager torch loop written here from SPEC section 1 (stiction valve, then the
   exact fractional-delay FOPTD update, one simulator step at a time, batched, float64). It is
-  checked against the engine to 1e-9 before it is timed.
+  checked against the engine to 1e-9 before it is timed. The target's "TorchRL overhead" is
+  the env's time over this kernel's;
+- ``kernel+obs``: the same kernel plus what the env computes on top of the plant, the error
+  integral every simulator step and the hybrid reward with its range check every agent step
+  (for information: how much of the env/kernel ratio is observation work rather than TorchRL).
 
 Run: ``.venv/bin/python benchmarks/env_throughput.py`` (or ``make bench``); writes
 ``benchmarks/results/env_throughput.json``.
@@ -23,13 +27,14 @@ Run: ``.venv/bin/python benchmarks/env_throughput.py`` (or ``make bench``); writ
 from __future__ import annotations
 
 import math
+import os
 import sys
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import median_time, setup, verdict, write_results  # noqa: E402
+from _common import interleaved_times, setup, verdict, write_results  # noqa: E402
 
 from valve_torchrl.controllers.base import HeldCommand  # noqa: E402
 from valve_torchrl.envs import ValveEnv, action_to_command  # noqa: E402
@@ -41,7 +46,7 @@ H, AGENT_DT = 0.1, 1.0
 SUB = round(AGENT_DT / H)
 BATCHES = (1, 64, 1024)
 STEPS = {1: 1500, 64: 1000, 1024: 300}  # agent steps per timed call
-REPEATS = 5
+REPEATS = 7  # interleaved: each repeat runs every variant once
 TARGET_STEPS_S = 1e6  # at B = 1024
 TARGET_OVERHEAD = 1.5  # env time / raw kernel time, at B = 1024
 
@@ -74,6 +79,7 @@ class RawKernel:
         self.y = y0.clone()
         self.x = y0 / K
         self.hist = self.x[:, None].expand(-1, self.D).clone()
+        self.ie = torch.zeros_like(y0)
         self.p = 0  # ring slot of the next x[n]
 
     def agent_step(self, u: torch.Tensor, record: list | None = None) -> None:
@@ -89,6 +95,21 @@ class RawKernel:
             y = self.a * y + self.b0 * hist[:, (self.p - m) % D] + self.b1 * hist[:, (self.p - m - 1) % D]
             self.p = (self.p + 1) % D
         self.x, self.y = x, y
+
+    def agent_step_obs(self, u: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        """``agent_step`` plus the observation's error integral and the hybrid reward."""
+        m, D, hist = self.m, self.D, self.hist
+        x, y, ie = self.x, self.y, self.ie
+        for _ in range(SUB):
+            ie = ie + H * (r - y)
+            e = u - x
+            x = torch.where(e.abs() > FS, u - FD * torch.sign(e), x).clamp_(0.0, 100.0)
+            hist[:, self.p] = x
+            y = self.a * y + self.b0 * hist[:, (self.p - m) % D] + self.b1 * hist[:, (self.p - m - 1) % D]
+            self.p = (self.p + 1) % D
+        self.x, self.y, self.ie = x, y, ie
+        reward = 1.0 / ((r - y).abs() + 0.1)
+        return torch.where((y <= 0) | (y > 200.0), -100.0, reward)
 
 
 def check_kernel_against_engine() -> float:
@@ -117,7 +138,7 @@ def check_kernel_against_engine() -> float:
 
 
 # ----------------------------------------------------------------------------- runners
-def time_env_step(B: int, n: int):
+def make_env_step(B: int, n: int):
     env = ValveEnv(batch_size=[B], sim_dt=H, agent_dt=AGENT_DT, seed=0)
     actions = draw_actions(n, B)
 
@@ -126,18 +147,18 @@ def time_env_step(B: int, n: int):
         for a in actions:
             td = env.step(td.set("action", a))["next"]
 
-    return median_time(run, REPEATS)
+    return run
 
 
-def time_env_rollout(B: int, n: int):
+def make_env_rollout(B: int, n: int):
     from torchrl.envs.utils import RandomPolicy
 
     env = ValveEnv(batch_size=[B], sim_dt=H, agent_dt=AGENT_DT, seed=0)
     policy = RandomPolicy(env.action_spec)
-    return median_time(lambda: env.rollout(n, policy=policy, break_when_any_done=False), REPEATS)
+    return lambda: env.rollout(n, policy=policy, break_when_any_done=False)
 
 
-def time_engine(B: int, n: int):
+def make_engine(B: int, n: int):
     plant = Plant.build("foptd", K, T, L, FS, FD, H, B)
     cmd = HeldCommand(AGENT_DT)
     eng = LoopEngine(plant, cmd, H, max_chunk=SUB)  # as ValveEnv builds it
@@ -152,10 +173,10 @@ def time_engine(B: int, n: int):
             cmd.command = u
             eng.run(r)
 
-    return median_time(run, REPEATS)
+    return run
 
 
-def time_kernel(B: int, n: int):
+def make_kernel(B: int, n: int):
     kern = RawKernel(B)
     g = torch.Generator().manual_seed(0)
     y0 = random_levels(g, B)
@@ -166,7 +187,21 @@ def time_kernel(B: int, n: int):
         for u in commands:
             kern.agent_step(u)
 
-    return median_time(run, REPEATS)
+    return run
+
+
+def make_kernel_obs(B: int, n: int):
+    kern = RawKernel(B)
+    g = torch.Generator().manual_seed(0)
+    y0, r0 = random_levels(g, B), random_levels(g, B)
+    commands = action_to_command(draw_actions(n, B)[..., 0].clamp(-1, 1).double())
+
+    def run():
+        kern.reset(y0)
+        for u in commands:
+            kern.agent_step_obs(u, r0)
+
+    return run
 
 
 def main() -> None:
@@ -175,16 +210,18 @@ def main() -> None:
     print(f"raw kernel vs LoopEngine, 40 agent steps at B = 8: max relative flow difference {err:.2e}")
     if err > 1e-9:
         raise SystemExit("the raw kernel does not reproduce the engine; not timing it")
+    print(f"load average {os.getloadavg()[0]:.2f} (1 min)")
     rows = {}
     header = f"{'B':>5} {'variant':>12} {'agent steps/s':>14} {'us/agent step':>14}"
     print(f"\nh = {H} s, agent dt = {AGENT_DT} s ({SUB} plant steps per agent step), nominal plant, "
-          f"{REPEATS} repeats (median)\n{header}")
+          f"{REPEATS} interleaved repeats (median)\n{header}")
     for B in BATCHES:
         n = STEPS[B]
         row = {}
-        for name, fn in (("env.step", time_env_step), ("env.rollout", time_env_rollout),
-                         ("engine", time_engine), ("kernel", time_kernel)):
-            t = fn(B, n)
+        makers = {"env.step": make_env_step, "env.rollout": make_env_rollout, "engine": make_engine,
+                  "kernel": make_kernel, "kernel+obs": make_kernel_obs}
+        timings = interleaved_times({name: make(B, n) for name, make in makers.items()}, REPEATS)
+        for name, t in timings.items():
             per_step = t["median_s"] / n  # seconds per batched agent step
             row[name] = {"agent_steps": n, "timing": t, "batched_step_us": 1e6 * per_step,
                          "agent_steps_per_s": B / per_step}
@@ -192,6 +229,8 @@ def main() -> None:
         for name in ("env.step", "env.rollout"):
             row[name]["ratio_to_engine"] = row[name]["batched_step_us"] / row["engine"]["batched_step_us"]
             row[name]["ratio_to_kernel"] = row[name]["batched_step_us"] / row["kernel"]["batched_step_us"]
+            row[name]["ratio_to_kernel_obs"] = (row[name]["batched_step_us"]
+                                                / row["kernel+obs"]["batched_step_us"])
         print(f"{'':>5} ratios env.step/engine {row['env.step']['ratio_to_engine']:.2f}, "
               f"env.step/kernel {row['env.step']['ratio_to_kernel']:.2f}, "
               f"env.rollout/engine {row['env.rollout']['ratio_to_engine']:.2f}, "
@@ -212,8 +251,10 @@ def main() -> None:
         print(f"  {name:>11}: {sps:.3g} agent steps/s (target >= {TARGET_STEPS_S:.0e}: "
               f"{verdict(sps, TARGET_STEPS_S, True)}); {ratio:.2f}x the raw kernel "
               f"(target <= {TARGET_OVERHEAD}x: {verdict(ratio, TARGET_OVERHEAD, False)})")
-    print(f"  raw kernel: {big['kernel']['agent_steps_per_s']:.3g} agent steps/s; "
-          f"engine: {big['engine']['agent_steps_per_s']:.3g}")
+    print(f"  raw kernel: {big['kernel']['agent_steps_per_s']:.3g} agent steps/s "
+          f"(with the observation and reward: {big['kernel+obs']['agent_steps_per_s']:.3g}); "
+          f"engine: {big['engine']['agent_steps_per_s']:.3g}; "
+          f"env.step/kernel+obs {big['env.step']['ratio_to_kernel_obs']:.2f}")
     path = write_results("env_throughput", {
         "settings": {"sim_dt": H, "agent_dt": AGENT_DT, "plant_steps_per_agent_step": SUB,
                      "plant": {"k": K, "T": T, "L": L, "fS": FS, "fD": FD}, "batches": list(BATCHES),
@@ -222,7 +263,7 @@ def main() -> None:
         "results": rows,
         "targets": targets,
     })
-    print(f"\nwrote {path}")
+    print(f"\nload average {os.getloadavg()[0]:.2f} (1 min); wrote {path}")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,10 @@ from typing import Any
 __all__ = ["RunDirError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "guard_fresh"]
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 class RunDirError(FileExistsError):
     """A run would overwrite results that are already on disk."""
 
@@ -23,6 +27,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are meant to be shared
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

@@ -8,7 +8,9 @@ coarse for a 1e-9 comparison of trajectories. The env's own float64 state is
   output disturbance (with ``noise=none`` it is exactly the observed ``y``);
 - ``env.reference``: the reference drawn at reset, ``(B,)``;
 - ``env.engine.x``: the valve position; ``env.engine.c[:, 0]``: the error integral;
-- ``env.command.command``: the command (%) the valve saw over the last agent step.
+- ``env.command.command``: the command (%) the valve saw over the last agent step;
+- ``env._last_y``, ``env._last_e``: the observed flow (with output noise) and error, and
+  ``env._drawn``: the episode's noise draws (private, read only where a test needs them).
 
 The trajectory tests read those (and check the float32 observation against them).
 """
@@ -539,27 +541,18 @@ def test_invalid_parameters_are_value_errors_naming_the_key(kwargs, match):
         ValveEnv(**kwargs)
 
 
-@pytest.mark.xfail(strict=True, reason="ValveEnv does not check sim_dt: sim_dt=0 raises ZeroDivisionError "
-                   "inside steps_per, and sim_dt<0 a ValueError about agent.dt, instead of a "
-                   "ValueError naming sim_dt and its range (SPEC section 5)")
 @pytest.mark.parametrize("sim_dt", [0.0, -0.1])
 def test_nonpositive_sim_dt_is_a_value_error_naming_sim_dt(sim_dt):
     with pytest.raises(ValueError, match=r"^sim_dt must be > 0"):
         ValveEnv(sim_dt=sim_dt)
 
 
-@pytest.mark.xfail(strict=True, reason="ValveEnv does not check episode_steps: 0 or a negative count "
-                   "builds an env whose every episode is truncated after one step")
 @pytest.mark.parametrize("episode_steps", [0, -5])
 def test_nonpositive_episode_steps_is_a_value_error(episode_steps):
     with pytest.raises(ValueError, match=r"episode_steps"):
         ValveEnv(episode_steps=episode_steps)
 
 
-@pytest.mark.xfail(strict=True, raises=KeyError, reason="a partial reset before any full reset indexes "
-                   "the noise tables (self._drawn[key][mask]) that only a full reset creates: KeyError "
-                   "'plant_input'. Fix: in ValveEnv._reset, treat the mask as all-True while self._drawn "
-                   "is empty (no episode drawn yet)")
 def test_first_reset_may_be_partial():
     env = ValveEnv(batch_size=[3], disturbances=Disturbances(plant_input=HeldGaussian(sigma=1.0)), seed=0)
     td = env.reset(TensorDict({"_reset": torch.tensor([[True], [False], [True]])}, batch_size=[3]))

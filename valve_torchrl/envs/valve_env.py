@@ -106,6 +106,10 @@ class ValveEnv(EnvBase):
             raise ValueError(f"f_d must be <= f_s (got f_s={f_s}, f_d={f_d})")
         if not T > 0:
             raise ValueError(f"T must be > 0 s, got {T}")
+        if not sim_dt > 0:
+            raise ValueError(f"sim_dt must be > 0 s, got {sim_dt}")
+        if int(episode_steps) < 1:
+            raise ValueError(f"episode_steps must be >= 1, got {episode_steps}")
         self.sim_dt, self.agent_dt = float(sim_dt), float(agent_dt)
         self.substeps = steps_per(agent_dt, sim_dt, "agent.dt")
         self.episode_steps = int(episode_steps)
@@ -121,6 +125,7 @@ class ValveEnv(EnvBase):
         n_noise = self.episode_steps * self.substeps + 1
         self._noise_len = n_noise
         self._drawn: dict[str, torch.Tensor] = {}
+        self._drawn_all = False  # True once a full reset has drawn every env's episode
         self.reference = torch.zeros(B, dtype=torch.float64, device=self.device)
         self.t_step = torch.zeros(B, dtype=torch.int64, device=self.device)  # agent steps this episode
         self._make_spec()
@@ -181,16 +186,17 @@ class ValveEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.batch_size[0]
         mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
+        if tensordict is not None and "_reset" in tensordict.keys() and self._drawn_all:
             mask = tensordict.get("_reset").reshape(B).to(self.device)
         n_new = B if mask is None else int(mask.sum())
         kw = dict(base=self.reference_base, high=self.reference_high, device=self.device)
         ref = random_levels(self.rng, n_new, **kw)
         y0 = random_levels(self.rng, n_new, **kw)
         drawn = self.disturbances.draw(self.rng, n_new, self._noise_len, self.sim_dt, device=self.device)
-        if mask is None:
+        if mask is None:  # the first reset is always a full one: every env needs its draws
             self.reference, self.t_step = ref, torch.zeros_like(self.t_step)
             self._drawn = drawn
+            self._drawn_all = True
             self.engine.reset(y0, ref)
         else:
             self.reference = self.reference.masked_scatter(mask, ref)

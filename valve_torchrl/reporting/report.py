@@ -60,17 +60,23 @@ log = logging.getLogger(__name__)
 __all__ = [
     "CONTROLLERS",
     "EXPERIMENTS",
+    "Experiment",
     "METRIC_COLUMNS",
     "NOT_RUN",
     "PAPER_GRADES",
     "PAPER_STABILITY",
     "ReportConfig",
+    "Results",
     "build_report",
     "config_hash",
+    "grades_rows",
     "load_results",
     "markdown_to_html",
+    "metrics_table",
     "package_versions",
+    "render_markdown",
     "run_report",
+    "stability_rows",
     "write_provenance",
 ]
 
@@ -670,7 +676,8 @@ def build_report(reproduce_dir: str | Path, out_md: str | Path | None = None,
     reproduce_dir : str or Path
         The run directory (layout in the module doc). Missing parts give ``not run`` rows.
     out_md, out_html : str or Path, optional
-        Where to write; default ``<reproduce_dir>/report.md`` and ``report.html``.
+        Where to write; default ``<reproduce_dir>/report.md``, and ``report.html`` beside the
+        markdown. Figure links in the markdown are relative to its folder.
     aggregate_md : str or Path, optional
         A seeds aggregate to embed; default ``<reproduce_dir>/aggregate/aggregate.md``, else
         ``<reproduce_dir>-seeds/aggregate/aggregate.md`` (the default seeds study), if present.

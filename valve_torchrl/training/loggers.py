@@ -14,7 +14,7 @@ from pathlib import Path
 
 from valve_torchrl.config import LoggerConfig
 
-__all__ = ["MetricsWriter", "make_logger", "read_metrics"]
+__all__ = ["MetricsWriter", "close_logger", "make_logger", "read_metrics"]
 
 
 def make_logger(cfg: LoggerConfig, out_dir: Path, exp_name: str):
@@ -33,6 +33,13 @@ def make_logger(cfg: LoggerConfig, out_dir: Path, exp_name: str):
         return WandbLogger(exp_name=exp_name, offline=True, save_dir=str(out_dir), project=cfg.project,
                            log_env_packages=False)
     raise ValueError(f"logger.kind must be csv | wandb | none, got {cfg.kind!r}")
+
+
+def close_logger(logger) -> None:
+    """Flush and close a logger: an offline wandb run is only complete after ``finish``."""
+    experiment = getattr(logger, "experiment", None)
+    if experiment is not None and hasattr(experiment, "finish"):
+        experiment.finish()
 
 
 class MetricsWriter:

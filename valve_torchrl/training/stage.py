@@ -44,7 +44,7 @@ from valve_torchrl.training.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from valve_torchrl.training.loggers import MetricsWriter, make_logger
+from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 
 log = logging.getLogger(__name__)
 
@@ -392,6 +392,8 @@ def train_stage(
             collector.reset()
     finally:
         collector.shutdown()
+        if logger is not None:
+            close_logger(logger)
         if bar is not None:
             bar.close()
     export_policy(actor, env_cfg.obs_loc, env_cfg.obs_scale, action_spec, agent.dt, out_dir / "policy.pt")

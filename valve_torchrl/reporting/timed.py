@@ -1,0 +1,38 @@
+"""Run one pipeline step and record its wall time in ``provenance.json``.
+
+``python -m valve_torchrl.reporting.timed --dir runs/reproduce --step train -- <command ...>``
+
+The Makefile's reproduce targets wrap each step with it, so the report's provenance holds real
+per-step times. The step's exit status is passed through; a failed step records nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from valve_torchrl.reporting.report import write_provenance
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dir", required=True, type=Path, help="the reproduce run directory")
+    parser.add_argument("--step", required=True, help="the step's name in provenance.json")
+    parser.add_argument("command", nargs=argparse.REMAINDER, help="-- then the command to run")
+    args = parser.parse_args(argv)
+    cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
+    if not cmd:
+        parser.error("no command given after --")
+    t0 = time.perf_counter()
+    rc = subprocess.call(cmd)
+    if rc == 0:
+        args.dir.mkdir(parents=True, exist_ok=True)
+        write_provenance(args.dir, {args.step: time.perf_counter() - t0})
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
