@@ -21,6 +21,7 @@ SEEDS ?= 0,1,2,3,4
 SEEDS_DIR ?= runs/reproduce-seeds
 EXPERIMENTS := expt1_constant,expt1_doe,expt2_benchmark,expt3a_noise_reference,expt3b_noise_plant_input,expt3c_noise_plant_output,expt4_vibration,expt5_arbitrary,expt6_perturbation
 QUIET := train.progress=false
+TRAIN_ARGS ?=
 TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(REPRO) --step
 
 help: ## List the targets
@@ -67,7 +68,7 @@ reproduce-quick: $(STAMP) ## The same pipeline at curriculum.budget_scale=0.05 (
 reproduce-train: $(REPRO)/train/policy.pt ## Pipeline step 1: the graded curriculum
 $(REPRO)/train/policy.pt: | $(STAMP)
 	$(TIMED) train -- $(BIN)/python -m valve_torchrl.train curriculum=graded curriculum.budget_scale=$(SCALE) seed=$(SEED) \
-	  $(QUIET) hydra.run.dir=$(REPRO)/train
+	  $(QUIET) $(TRAIN_ARGS) hydra.run.dir=$(REPRO)/train
 
 reproduce-eval: $(REPRO)/eval/.done ## Pipeline step 2: every experiment with ddpg, pid and capaci
 $(REPRO)/eval/.done: $(REPRO)/train/policy.pt
@@ -85,9 +86,14 @@ $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
 reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done ## Pipeline step 4: report.md and report.html
 	$(TIMED) report -- $(BIN)/python -m valve_torchrl.report reproduce_dir=$(REPRO)
 
-reproduce-seeds: $(STAMP) ## Both arms x 5 seeds, then their aggregate table (runs/reproduce-seeds)
+reproduce-seeds: $(STAMP) ## Both arms x 5 seeds, their stability, and the aggregate table (runs/reproduce-seeds)
 	test -d $(SEEDS_DIR)/train || $(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) \
-	  hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 $(QUIET) hydra.sweep.dir=$(SEEDS_DIR)/train
+	  hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 $(QUIET) $(TRAIN_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/train
+	for d in $(SEEDS_DIR)/train/*/; do \
+	  name=$$($(BIN)/python -c "import json; t = json.load(open('$$d/training.json')); print(t['curriculum'] + '_s' + str(t['seed']))"); \
+	  test -f $(SEEDS_DIR)/stability/$$name/stability.json || $(BIN)/python -m valve_torchrl.stability \
+	    policy=$$d/policy.pt hydra.run.dir=$(SEEDS_DIR)/stability/$$name || exit 1; \
+	done
 	$(BIN)/python -m valve_torchrl.report seeds_dir=$(SEEDS_DIR) reproduce_dir=null
 
 clean: ## Remove caches (keeps .venv and runs/)

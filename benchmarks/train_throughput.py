@@ -30,7 +30,7 @@ from torchrl.objectives import SoftUpdate
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
 from valve_torchrl.config import GradeConfig, TrainConfig
 from valve_torchrl.envs.valve_env import ValveEnv
-from valve_torchrl.training.stage import _LOSS_KEYS, StageSpec, _make_update, train_stage
+from valve_torchrl.training.stage import _LOSS_KEYS, StageSpec, _make_update, _sample_blocks, train_stage
 
 N_UPDATES = 2000
 BATCH = 64
@@ -75,7 +75,7 @@ def _plain_loop(rb):
     return step
 
 
-def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, direct: bool, compile: bool):
+def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, direct: bool, compile: bool, block: bool = False):
     loss, fsoft, ap, cp = _nets()
     soft = fsoft if fused_soft else SoftUpdate(loss, tau=1e-3)
     if fused_adam:
@@ -85,11 +85,22 @@ def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, direct: bool, compile
     update = _make_update(loss, optim, soft, ap, cp, 1.0, compile)
 
     def sample():
-        if direct:
-            return rb.storage[torch.randint(len(rb), (BATCH,))]
-        return rb.sample().select(*_LOSS_KEYS)
+        td = rb.storage[torch.randint(len(rb), (BATCH,))] if direct else rb.sample()
+        return tuple(td.get(k) for k in _LOSS_KEYS)
 
-    return lambda: update(sample())
+    if block:  # as training does: one storage index for a block of updates, then views
+        state = {"it": iter(())}
+
+        def step():
+            try:
+                tensors = next(state["it"])
+            except StopIteration:
+                state["it"] = _sample_blocks(rb, 125, BATCH)
+                tensors = next(state["it"])
+            update(*tensors)
+
+        return step
+    return lambda: update(*sample())
 
 
 class _TwoAdam:
@@ -133,10 +144,12 @@ def main() -> dict:
     rb = _replay()
     results = {"plain_torchrl": _rate(_plain_loop(rb))}
     levers = [
+        ("project structure, no levers", dict(fused_adam=False, fused_soft=False, direct=False, compile=False)),
         ("+ fused Adam", dict(fused_adam=True, fused_soft=False, direct=False, compile=False)),
         ("+ fused soft update", dict(fused_adam=True, fused_soft=True, direct=False, compile=False)),
         ("+ direct storage index", dict(fused_adam=True, fused_soft=True, direct=True, compile=False)),
-        ("+ torch.compile (project)", dict(fused_adam=True, fused_soft=True, direct=True, compile=True)),
+        ("+ torch.compile", dict(fused_adam=True, fused_soft=True, direct=True, compile=True)),
+        ("+ block sampling (project)", dict(fused_adam=True, fused_soft=True, direct=True, compile=True, block=True)),
     ]
     for name, kw in levers:
         t0 = time.perf_counter()
@@ -146,7 +159,7 @@ def main() -> dict:
     _training(1.0, episodes=50)  # warm the compile caches
     results["training_utd_1"] = _training(1.0)
     results["training_utd_default"] = _training(TrainConfig().agent.utd)
-    best = results["+ torch.compile (project)"]["updates_per_s"]
+    best = results["+ block sampling (project)"]["updates_per_s"]
     ref = results["plain_torchrl"]["updates_per_s"]
     results["target_updates_per_s"] = 1000.0
     results["speedup_vs_plain"] = best / ref

@@ -182,7 +182,7 @@ class RewardConfig:
 class EnvConfig:
     """The training env (``envs.ValveEnv`` + ``envs.make_env``)."""
 
-    num_envs: int = 1  # parallel envs in one batched ValveEnv
+    num_envs: int = 50  # parallel envs in one batched ValveEnv (episodes run in rounds of num_envs)
     episode_steps: int = 150  # Tf = 150 s at agent.dt = 1 s
     reference_base: float = 20.0  # reset draws base + randint(1..reference_high) + U(0, 1)
     reference_high: int = 80

@@ -12,7 +12,7 @@ from valve_torchrl.agents.ddpg import TwoPathCritic, make_actor, make_critic, ma
 from valve_torchrl.agents.export import export_policy
 from valve_torchrl.controllers.policy import load_policy
 from valve_torchrl.envs.valve_env import ValveEnv
-from valve_torchrl.training.stage import _make_update
+from valve_torchrl.training.stage import _LOSS_KEYS, _make_update
 
 SPEC = ValveEnv(batch_size=[1]).action_spec_unbatched
 LOC, SCALE = [60.0, 0.0, 0.0], [25.0, 25.0, 1000.0]
@@ -82,7 +82,8 @@ def test_compiled_update_equals_eager_for_consecutive_modules():
             loss, upd, ap, cp, opt = _build(seed)
             update = _make_update(loss, opt, upd, ap, cp, 1.0, compiled)
             for i in range(3):
-                update(batch(seed=i))
+                b = batch(seed=i)
+                update(*(b.get(k) for k in _LOSS_KEYS))
             results[compiled, seed] = torch.cat([p.detach().flatten() for p in ap + cp])
     for seed in (0, 1):
         torch.testing.assert_close(results[True, seed], results[False, seed], rtol=0, atol=1e-6)

@@ -158,9 +158,9 @@ class ValveEnv(EnvBase):
 
     # ------------------------------------------------------------------ signals
     def _disturbance_at(self, offset: int, K: int):
-        steps = self.t_step[:, None] * self.substeps + offset + torch.arange(K, device=self.device)
-        if not self._drawn:
+        if not self._drawn:  # no noise configured: skip the per-env step indices
             return None, None, None
+        steps = self.t_step[:, None] * self.substeps + offset + torch.arange(K, device=self.device)
         return self.disturbances.at(self._drawn, steps, self.sim_dt)
 
     def _observe(self) -> TensorDict:

@@ -169,6 +169,7 @@ class LoopEngine:
         self.proc_powers = ScanPowers(proc.Phi, self.max_chunk)
         self.m = proc.m.to(self.device).expand(plant.batch)  # whole-step delay, (B,)
         self.m_col = self.m[:, None]
+        self.m_uniform = int(self.m[0]) if bool((self.m == self.m[0]).all()) else None
         self.hist_len = int(self.m.max()) + 2
         self.Phi_T = proc.Phi.T.contiguous()
         self._C_col = proc.C[:, None]  # (n, 1): y = z @ C as a plain multiply for n = 1
@@ -271,6 +272,17 @@ class LoopEngine:
 
     def _delayed_inputs(self, K: int) -> torch.Tensor:
         """Valve positions ``x[n+j-m-1]`` for ``j = 0..K``, speculating a stuck valve, ``(B, K+1)``."""
+        if self.m_uniform is not None:  # one delay for the batch: plain ring slices, no gather
+            m, D = self.m_uniform, self.hist_len
+            n_past = min(K + 1, m + 1)  # x[n+j-m-1] lies in the past for j <= m
+            start = (self.ptr - m - 1) % D
+            if start + n_past <= D:
+                past = self.hist[:, start : start + n_past]
+            else:
+                past = torch.cat([self.hist[:, start:], self.hist[:, : n_past - (D - start)]], 1)
+            if n_past == K + 1:
+                return past
+            return torch.cat([past, self.x[:, None].expand(-1, K + 1 - n_past)], 1)
         if K not in self._rel_cache:  # offsets from n, (B, K+1), and which reach into the past
             rel = torch.arange(K + 1, device=self.device) - 1 - self.m_col
             self._rel_cache[K] = (rel, rel < 0)
@@ -303,20 +315,27 @@ class LoopEngine:
             else:
                 C_next = C_now = self.c[:, None].expand(-1, K, -1)
             u = self._outputs(C_now, r_seen, y_meas)
-        if torch.isnan(u).any():
-            raise FloatingPointError(
-                f"NaN in the loop: controller {type(ctrl).__name__} returned NaN at step "
-                f"{self.n + int(torch.isnan(u).any(0).nonzero()[0])} (t = "
-                f"{(self.n + int(torch.isnan(u).any(0).nonzero()[0])) * self.h:.3f} s)"
-            )
-        w = u if d_in is None else u + d_in
-        slip = slips(self.x[:, None], w, self.plant.f_s[:, None]).any(0)
-        k = int(slip.to(torch.int8).argmax()) if bool(slip.any()) else K - 1
-        x_new = stiction_step(self.x, w[:, k], self.plant.f_s, self.plant.f_d)
-
-        # The process update of step k sees x[n+k-m]: the new position when m == 0.
-        xa_k = torch.where(self.m == 0, x_new, xa[:, k])
-        self.z = _apply(Z_now[:, k], self.Phi_T) + xa_k[:, None] * proc.Gamma0 + xb[:, k, None] * proc.Gamma1
+        # In the hold of a sampled command, with nothing added to it, the valve cannot slip: after
+        # the sample instant's update, |u - x| is fD (it slipped) or at most fS (it stuck).
+        holding = self.every > 1 and self.n % self.every != 0 and d_in is None
+        if holding:
+            k, x_new = K - 1, self.x
+            self.z = Z[:, K - 1]
+        else:
+            if torch.isnan(u).any():
+                bad = self.n + int(torch.isnan(u).any(0).nonzero()[0])
+                raise FloatingPointError(f"NaN in the loop: controller {type(ctrl).__name__} returned NaN at "
+                                         f"step {bad} (t = {bad * self.h:.3f} s)")
+            w = u if d_in is None else u + d_in
+            slip = slips(self.x[:, None], w, self.plant.f_s[:, None]).any(0)
+            k = int(slip.to(torch.int8).argmax()) if bool(slip.any()) else K - 1
+            x_new = stiction_step(self.x, w[:, k], self.plant.f_s, self.plant.f_d)
+            # The process update of step k sees x[n+k-m]: the new position when m == 0.
+            if self.m_uniform is not None:
+                xa_k = x_new if self.m_uniform == 0 else xa[:, k]
+            else:
+                xa_k = torch.where(self.m == 0, x_new, xa[:, k])
+            self.z = _apply(Z_now[:, k], self.Phi_T) + xa_k[:, None] * proc.Gamma0 + xb[:, k, None] * proc.Gamma1
 
         n_acc = k + 1
         out = slice(offset, offset + n_acc)

@@ -175,8 +175,9 @@ def _make_update(loss, optim, target_updater, actor_params, critic_params, grad_
     fwd = (torch.compile(forward, dynamic=False, options={"guard_filter_fn": torch.compiler.keep_tensor_guards_unsafe})
            if compile else forward)
 
-    def update(sample: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
-        total, la, lv = fwd(*(sample.get(k) for k in _LOSS_KEYS))
+    def update(*tensors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One update on a batch given as the tensors of ``_LOSS_KEYS``, in that order."""
+        total, la, lv = fwd(*tensors)
         total.backward()
         torch.nn.utils.clip_grad_norm_(actor_params, grad_clip, foreach=True)
         torch.nn.utils.clip_grad_norm_(critic_params, grad_clip, foreach=True)
@@ -324,9 +325,8 @@ def train_stage(
 
             # Update the agent: utd updates per collected frame
             n_up = int(round(agent.utd * frames)) if len(rb) >= agent.batch_size else 0
-            for _ in range(n_up):
-                idx = torch.randint(len(rb), (agent.batch_size,))
-                la, lv = update(rb.storage[idx])  # direct storage index: 6x faster than rb.sample()
+            for batch_tensors in _sample_blocks(rb, n_up, agent.batch_size):
+                la, lv = update(*batch_tensors)
                 la_sum, lv_sum = la_sum + la, lv_sum + lv
             counters["updates"] += n_up
             n_up_round += n_up
@@ -405,6 +405,22 @@ def train_stage(
 def _result(out_dir: Path, c: dict) -> StageResult:
     return StageResult(out_dir=out_dir, episodes=c["episodes"], frames=c["frames"], updates=c["updates"],
                        wall_s=c["wall_s"], promoted=c["promoted"], reason=c["reason"], returns=list(c["returns"]))
+
+
+def _sample_blocks(rb: TensorDictReplayBuffer, n_updates: int, batch_size: int):
+    """The batches of ``n_updates`` updates, drawn uniformly with replacement, as tensor tuples.
+
+    The same distribution as ``rb.sample()`` with TorchRL's ``RandomSampler``, but one index into
+    the storage for all the updates of a collector batch, then views: ``rb.sample()`` costs about
+    0.4 ms a call, a third of a whole update here.
+    """
+    if n_updates == 0:
+        return
+    idx = torch.randint(len(rb), (n_updates * batch_size,))
+    block = rb.storage[idx]
+    tensors = [block.get(k).reshape(n_updates, batch_size, *block.get(k).shape[1:]) for k in _LOSS_KEYS]
+    for i in range(n_updates):
+        yield tuple(t[i] for t in tensors)
 
 
 def _promotion(returns: list[float], threshold: float | None, window: int) -> str | None:
