@@ -15,9 +15,9 @@ anti_windup: true
 u_min: 0.0
 u_max: 100.0
 # Compensator
-fS_hat: 8.4          # static-friction estimate, % (nominal valve: exact)
-fD_hat: 3.524        # dynamic-friction estimate, %
-k_hat: 3.8163        # process-gain estimate, flow per %: x_ss_hat = r_seen / k_hat (set 1 for Gp)
+fS_hat: ${valve.fS}  # static-friction estimate, % (default: exact)
+fD_hat: ${valve.fD}  # dynamic-friction estimate, %
+k_hat: ${plant.k}    # process-gain estimate, flow per %: x_ss_hat = r_seen / k_hat (default: exact; 1 on Gp)
 a: 2.0               # first move = a * fS_hat; a > 2 - fD/fS (1.58) lands exactly from any stuck start
 rest_window_s: 20.0  # at rest: the flow moved less than rest_tol over this window (multiple of dt)
 rest_tol: 0.05       # flow units

@@ -25,7 +25,7 @@ def test_quick_reproduce_pipeline_writes_a_complete_report(tmp_path):
     run(["make", "reproduce-report", f"REPRO={repro}", "SCALE=0.002", f"BIN={Path(sys.executable).parent}",
          "TRAIN_ARGS=agent.compile=false env.num_envs=10"], timeout=1800)
     md = (repro / "report.md").read_text()
-    for heading in ("Tables beside the paper", "Findings", "Provenance"):
+    for heading in ("Results beside the paper", "Graded Learning", "Stability", "Findings", "Provenance"):
         assert heading in md, heading
     for expt in ("expt1_constant", "expt1_doe", "expt2_benchmark", "expt3a_noise_reference",
                  "expt3b_noise_plant_input", "expt3c_noise_plant_output", "expt4_vibration",
