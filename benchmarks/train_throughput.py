@@ -30,7 +30,13 @@ from torchrl.objectives import SoftUpdate
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
 from valve_torchrl.config import GradeConfig, TrainConfig
 from valve_torchrl.envs.valve_env import ValveEnv
-from valve_torchrl.training.stage import _LOSS_KEYS, StageSpec, _make_update, _sample_blocks, train_stage
+from valve_torchrl.training.stage import (
+    _LOSS_KEYS,
+    StageSpec,
+    _make_update,
+    _sample_blocks,
+    train_stage,
+)
 
 N_UPDATES = 2000
 BATCH = 64

@@ -339,7 +339,8 @@ register()
 
 
 # -------------------------------------------------------------------------- validation
-def _require(ok: bool, key: str, rule: str, value) -> None:
+def require(ok: bool, key: str, rule: str, value) -> None:
+    """Raise a ``ConfigError`` naming ``key`` and its allowed range unless ``ok``."""
     if not ok:
         raise ConfigError(f"{key} must be {rule}, got {value!r}")
 
@@ -356,17 +357,17 @@ def check_multiple(period: float, h: float, key: str) -> int:
 
 def validate_physics(plant: PlantConfig, valve: ValveConfig, sim_dt: float) -> None:
     """Plant, valve and step: the checks shared by evaluation and training."""
-    _require(sim_dt > 0, "sim.dt", "> 0 s", sim_dt)
-    _require(plant.k > 0, "plant.k", "> 0 (flow per % open)", plant.k)
-    _require(plant.T > 0, "plant.T", "> 0 s", plant.T)
-    _require(plant.L >= 0, "plant.L", ">= 0 s", plant.L)
-    _require(valve.fS >= 0, "valve.fS", ">= 0 (% of travel)", valve.fS)
-    _require(valve.fD >= 0, "valve.fD", ">= 0 (% of travel)", valve.fD)
-    _require(valve.fD <= valve.fS, "valve.fD", f"<= valve.fS = {valve.fS} (kinetic friction "
+    require(sim_dt > 0, "sim.dt", "> 0 s", sim_dt)
+    require(plant.k > 0, "plant.k", "> 0 (flow per % open)", plant.k)
+    require(plant.T > 0, "plant.T", "> 0 s", plant.T)
+    require(plant.L >= 0, "plant.L", ">= 0 s", plant.L)
+    require(valve.fS >= 0, "valve.fS", ">= 0 (% of travel)", valve.fS)
+    require(valve.fD >= 0, "valve.fD", ">= 0 (% of travel)", valve.fD)
+    require(valve.fD <= valve.fS, "valve.fD", f"<= valve.fS = {valve.fS} (kinetic friction "
              "cannot exceed static friction in this model)", valve.fD)
     from valve_torchrl.plant.process import PROCESS_KINDS
 
-    _require(plant.kind in PROCESS_KINDS, "plant.kind", f"one of {PROCESS_KINDS}", plant.kind)
+    require(plant.kind in PROCESS_KINDS, "plant.kind", f"one of {PROCESS_KINDS}", plant.kind)
 
 
 def validate_noise(noise: NoiseConfig, sim_dt: float) -> None:
@@ -374,53 +375,53 @@ def validate_noise(noise: NoiseConfig, sim_dt: float) -> None:
         g = getattr(noise, where)
         if g is None:
             continue
-        _require(g.sigma >= 0, f"noise.{where}.sigma", ">= 0", g.sigma)
-        _require(g.rate_hz is None or g.rate_hz > 0, f"noise.{where}.rate_hz", "> 0 Hz or null", g.rate_hz)
+        require(g.sigma >= 0, f"noise.{where}.sigma", ">= 0", g.sigma)
+        require(g.rate_hz is None or g.rate_hz > 0, f"noise.{where}.rate_hz", "> 0 Hz or null", g.rate_hz)
     v = noise.vibration
     if v is not None:
-        _require(0 < v.f_min_hz <= v.f_max_hz, "noise.vibration.f_min_hz", f"in (0, f_max_hz = {v.f_max_hz}]", v.f_min_hz)
+        require(0 < v.f_min_hz <= v.f_max_hz, "noise.vibration.f_min_hz", f"in (0, f_max_hz = {v.f_max_hz}]", v.f_min_hz)
         max_dt = 0.2 / v.f_max_hz
-        _require(sim_dt <= max_dt + 1e-12, "sim.dt", f"<= {max_dt:g} s so that {v.f_max_hz:g} Hz "
+        require(sim_dt <= max_dt + 1e-12, "sim.dt", f"<= {max_dt:g} s so that {v.f_max_hz:g} Hz "
                  "vibration is represented (5 samples a period)", sim_dt)
 
 
 def validate_reward(reward: RewardConfig) -> None:
     kinds = ("discrete", "continuous", "hybrid")
-    _require(reward.kind in kinds, "reward.kind", f"one of {kinds}", reward.kind)
-    _require(reward.delta > 0, "reward.delta", "> 0", reward.delta)
-    _require(reward.lam > 0, "reward.lam", "> 0", reward.lam)
-    _require(reward.e_scale > 0, "reward.e_scale", "> 0", reward.e_scale)
-    _require(reward.max_flow > 0, "reward.max_flow", "> 0", reward.max_flow)
-    _require(reward.scale > 0, "reward.scale", "> 0", reward.scale)
-    _require(reward.clip is None or (len(reward.clip) == 2 and reward.clip[0] < reward.clip[1]),
+    require(reward.kind in kinds, "reward.kind", f"one of {kinds}", reward.kind)
+    require(reward.delta > 0, "reward.delta", "> 0", reward.delta)
+    require(reward.lam > 0, "reward.lam", "> 0", reward.lam)
+    require(reward.e_scale > 0, "reward.e_scale", "> 0", reward.e_scale)
+    require(reward.max_flow > 0, "reward.max_flow", "> 0", reward.max_flow)
+    require(reward.scale > 0, "reward.scale", "> 0", reward.scale)
+    require(reward.clip is None or (len(reward.clip) == 2 and reward.clip[0] < reward.clip[1]),
              "reward.clip", "null or [low, high] with low < high", reward.clip)
 
 
 def validate_env(env: EnvConfig, sim_dt: float, agent_dt: float) -> None:
     check_multiple(agent_dt, sim_dt, "agent.dt")
-    _require(env.num_envs >= 1, "env.num_envs", ">= 1", env.num_envs)
-    _require(env.episode_steps >= 1, "env.episode_steps", ">= 1", env.episode_steps)
-    _require(env.reference_high >= 1, "env.reference_high", ">= 1", env.reference_high)
-    _require(len(env.obs_loc) == 3 and len(env.obs_scale) == 3 and min(env.obs_scale) > 0,
+    require(env.num_envs >= 1, "env.num_envs", ">= 1", env.num_envs)
+    require(env.episode_steps >= 1, "env.episode_steps", ">= 1", env.episode_steps)
+    require(env.reference_high >= 1, "env.reference_high", ">= 1", env.reference_high)
+    require(len(env.obs_loc) == 3 and len(env.obs_scale) == 3 and min(env.obs_scale) > 0,
              "env.obs_scale", "3 positive values (y, e, int e) with 3 obs_loc values", env.obs_scale)
 
 
 def validate_agent(agent: AgentConfig, exploration: ExplorationConfig) -> None:
     for key in ("gamma",):
-        _require(0 <= getattr(agent, key) < 1, f"agent.{key}", "in [0, 1)", getattr(agent, key))
-    _require(0 < agent.tau <= 1, "agent.tau", "in (0, 1]", agent.tau)
+        require(0 <= getattr(agent, key) < 1, f"agent.{key}", "in [0, 1)", getattr(agent, key))
+    require(0 < agent.tau <= 1, "agent.tau", "in (0, 1]", agent.tau)
     for key in ("batch_size", "buffer_size"):
-        _require(getattr(agent, key) >= 1, f"agent.{key}", ">= 1", getattr(agent, key))
+        require(getattr(agent, key) >= 1, f"agent.{key}", ">= 1", getattr(agent, key))
     for key in ("lr_actor", "lr_critic", "grad_clip", "utd"):
-        _require(getattr(agent, key) > 0, f"agent.{key}", "> 0", getattr(agent, key))
-    _require(agent.warmup_frames >= 0, "agent.warmup_frames", ">= 0", agent.warmup_frames)
-    _require(agent.collect_steps >= 1, "agent.collect_steps", ">= 1", agent.collect_steps)
-    _require(len(agent.actor.hidden) >= 1 and min(agent.actor.hidden) >= 1, "agent.actor.hidden",
+        require(getattr(agent, key) > 0, f"agent.{key}", "> 0", getattr(agent, key))
+    require(agent.warmup_frames >= 0, "agent.warmup_frames", ">= 0", agent.warmup_frames)
+    require(agent.collect_steps >= 1, "agent.collect_steps", ">= 1", agent.collect_steps)
+    require(len(agent.actor.hidden) >= 1 and min(agent.actor.hidden) >= 1, "agent.actor.hidden",
              "a non-empty list of widths >= 1", agent.actor.hidden)
-    _require(exploration.kind in ("ou", "gaussian"), "exploration.kind", "'ou' or 'gaussian'", exploration.kind)
-    _require(exploration.sigma_pct >= 0, "exploration.sigma_pct", ">= 0 (% of travel)", exploration.sigma_pct)
-    _require(0 <= exploration.decay < 1, "exploration.decay", "in [0, 1)", exploration.decay)
-    _require(exploration.theta >= 0, "exploration.theta", ">= 0", exploration.theta)
+    require(exploration.kind in ("ou", "gaussian"), "exploration.kind", "'ou' or 'gaussian'", exploration.kind)
+    require(exploration.sigma_pct >= 0, "exploration.sigma_pct", ">= 0 (% of travel)", exploration.sigma_pct)
+    require(0 <= exploration.decay < 1, "exploration.decay", "in [0, 1)", exploration.decay)
+    require(exploration.theta >= 0, "exploration.theta", ">= 0", exploration.theta)
 
 
 def validate_train(cfg: TrainConfig) -> None:
@@ -430,15 +431,15 @@ def validate_train(cfg: TrainConfig) -> None:
     validate_reward(cfg.reward)
     validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)
     validate_agent(cfg.agent, cfg.exploration)
-    _require(cfg.env.episode_steps % cfg.agent.collect_steps == 0, "agent.collect_steps",
+    require(cfg.env.episode_steps % cfg.agent.collect_steps == 0, "agent.collect_steps",
              f"a divisor of env.episode_steps = {cfg.env.episode_steps}", cfg.agent.collect_steps)
-    _require(cfg.logger.kind in ("csv", "wandb", "none"), "logger.kind", "csv | wandb | none", cfg.logger.kind)
+    require(cfg.logger.kind in ("csv", "wandb", "none"), "logger.kind", "csv | wandb | none", cfg.logger.kind)
     t = cfg.train
-    _require(t.episodes is None or t.episodes >= 1, "train.episodes", ">= 1 or null", t.episodes)
-    _require(t.checkpoint_every >= 1, "train.checkpoint_every", ">= 1 episode", t.checkpoint_every)
-    _require(t.validate_every >= 1, "train.validate_every", ">= 1 episode", t.validate_every)
-    _require(cfg.curriculum.budget_scale > 0, "curriculum.budget_scale", "> 0", cfg.curriculum.budget_scale)
-    _require(cfg.curriculum.promote_window >= 1, "curriculum.promote_window", ">= 1", cfg.curriculum.promote_window)
+    require(t.episodes is None or t.episodes >= 1, "train.episodes", ">= 1 or null", t.episodes)
+    require(t.checkpoint_every >= 1, "train.checkpoint_every", ">= 1 episode", t.checkpoint_every)
+    require(t.validate_every >= 1, "train.validate_every", ">= 1 episode", t.validate_every)
+    require(cfg.curriculum.budget_scale > 0, "curriculum.budget_scale", "> 0", cfg.curriculum.budget_scale)
+    require(cfg.curriculum.promote_window >= 1, "curriculum.promote_window", ">= 1", cfg.curriculum.promote_window)
 
 
 def grade_option(name: str) -> GradeConfig:
@@ -454,13 +455,13 @@ def validate_evaluate(cfg: EvaluateConfig) -> None:
     """Every check of an evaluation config; raises ``ConfigError`` naming the key."""
     validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
-    _require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
+    require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
     check_multiple(cfg.sim.duration, cfg.sim.dt, "sim.duration")
     if cfg.sim.trace_dt is not None:
         check_multiple(cfg.sim.trace_dt, cfg.sim.dt, "sim.trace_dt")
-    _require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
-    _require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
-    _require(cfg.reference.kind in ("steps", "linear"), "reference.kind", "'steps' or 'linear'", cfg.reference.kind)
+    require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
+    require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
+    require(cfg.reference.kind in ("steps", "linear"), "reference.kind", "'steps' or 'linear'", cfg.reference.kind)
 
 
 # -------------------------------------------------------------------------- controllers

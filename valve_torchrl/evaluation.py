@@ -84,7 +84,7 @@ def _run_case(cfg: DictConfig, out_dir: Path, title: str) -> dict[str, dict[str,
     traces, metrics = {}, {}
     for name, ctrl_cfg in controllers:
         plant = make_plant(typed.plant, typed.valve, h, batch=1, device=device)
-        controller = make_controller(ctrl_cfg, h, policy=typed.policy, plant=typed.plant)
+        controller = make_controller(ctrl_cfg, h, policy=typed.policy)
         result = simulate(
             plant, controller, make_reference(typed.reference), make_disturbances(typed.noise),
             h=h, duration=typed.sim.duration, seed=typed.seed, y0=typed.sim.y0,

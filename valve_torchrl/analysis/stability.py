@@ -83,6 +83,7 @@ from valve_torchrl.config import (
     ValveConfig,
     check_multiple,
     controller_config,
+    require,
     validate_noise,
     validate_physics,
 )
@@ -222,11 +223,6 @@ EXCITATIONS = ("reference", "prbs")
 
 
 # -------------------------------------------------------------------------- validation
-def _require(ok: bool, key: str, rule: str, value) -> None:
-    if not ok:
-        raise ConfigError(f"{key} must be {rule}, got {value!r}")
-
-
 def _is_int(v) -> bool:
     return isinstance(v, int | np.integer) and not isinstance(v, bool)
 
@@ -242,48 +238,48 @@ def validate_stability(cfg: StabilityConfig) -> None:
     """Every check of a stability config; raises ``ConfigError`` naming the key and its range."""
     validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
-    _require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
-    _require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
-    _require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
+    require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
+    require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
+    require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
     est = cfg.estimation
-    _require(est.sample_dt > 0, "estimation.sample_dt", "> 0 s", est.sample_dt)
+    require(est.sample_dt > 0, "estimation.sample_dt", "> 0 s", est.sample_dt)
     n = _n_samples(cfg.sim.duration, cfg.sim.dt, est.sample_dt)
-    _require(est.method in ("oe", "srivc"), "estimation.method", "'oe' or 'srivc'", est.method)
-    _require(est.detrend in ("initial", "none"), "estimation.detrend", "'initial' or 'none'", est.detrend)
+    require(est.method in ("oe", "srivc"), "estimation.method", "'oe' or 'srivc'", est.method)
+    require(est.detrend in ("initial", "none"), "estimation.detrend", "'initial' or 'none'", est.detrend)
     record = n * est.sample_dt
     for which in ("controller", "plant"):
         order: ModelOrderConfig = getattr(est, which)
         key = f"estimation.{which}"
-        _require(_is_int(order.n_poles) and order.n_poles >= 1, f"{key}.n_poles", "an integer >= 1", order.n_poles)
-        _require(_is_int(order.n_zeros) and order.n_zeros >= 0, f"{key}.n_zeros", "an integer >= 0", order.n_zeros)
-        _require(order.n_zeros <= order.n_poles, f"{key}.n_zeros",
+        require(_is_int(order.n_poles) and order.n_poles >= 1, f"{key}.n_poles", "an integer >= 1", order.n_poles)
+        require(_is_int(order.n_zeros) and order.n_zeros >= 0, f"{key}.n_zeros", "an integer >= 0", order.n_zeros)
+        require(order.n_zeros <= order.n_poles, f"{key}.n_zeros",
                  f"<= {key}.n_poles = {order.n_poles} (a proper model)", order.n_zeros)
-        _require(0 <= order.iodelay < 0.5 * record, f"{key}.iodelay",
+        require(0 <= order.iodelay < 0.5 * record, f"{key}.iodelay",
                  f">= 0 s and shorter than half the record ({0.5 * record:g} s)", order.iodelay)
         need = 10 * (order.n_poles + order.n_zeros + 1)
-        _require(n >= need, "sim.duration", f"long enough for {need} samples of estimation.sample_dt "
+        require(n >= need, "sim.duration", f"long enough for {need} samples of estimation.sample_dt "
                  f"= {est.sample_dt} s ({key} has {order.n_poles + order.n_zeros + 1} parameters)",
                  cfg.sim.duration)
-    _require(cfg.excitation in EXCITATIONS, "excitation", f"one of {EXCITATIONS}", cfg.excitation)
+    require(cfg.excitation in EXCITATIONS, "excitation", f"one of {EXCITATIONS}", cfg.excitation)
     if cfg.excitation == "reference":
-        _require(cfg.reference.kind in ("steps", "linear"), "reference.kind", "'steps' or 'linear'",
+        require(cfg.reference.kind in ("steps", "linear"), "reference.kind", "'steps' or 'linear'",
                  cfg.reference.kind)
     else:
         p = cfg.prbs
-        _require(p.low >= 0, "prbs.low", ">= 0 (flow)", p.low)
-        _require(p.high > p.low, "prbs.high", f"> prbs.low = {p.low}", p.high)
-        _require(p.min_dwell >= est.sample_dt, "prbs.min_dwell",
+        require(p.low >= 0, "prbs.low", ">= 0 (flow)", p.low)
+        require(p.high > p.low, "prbs.high", f"> prbs.low = {p.low}", p.high)
+        require(p.min_dwell >= est.sample_dt, "prbs.min_dwell",
                  f">= estimation.sample_dt = {est.sample_dt} s", p.min_dwell)
         q = est.sample_dt
-        _require(math.floor(p.max_dwell / q + 1e-9) >= math.ceil(p.min_dwell / q - 1e-9), "prbs.max_dwell",
+        require(math.floor(p.max_dwell / q + 1e-9) >= math.ceil(p.min_dwell / q - 1e-9), "prbs.max_dwell",
                  f">= prbs.min_dwell = {p.min_dwell} s, with a whole multiple of estimation.sample_dt "
                  "between them", p.max_dwell)
-        _require(p.start is None or p.low <= p.start <= p.high, "prbs.start",
+        require(p.start is None or p.low <= p.start <= p.high, "prbs.start",
                  f"null or in [prbs.low, prbs.high] = [{p.low}, {p.high}]", p.start)
     a = cfg.analysis
-    _require(_is_int(a.pade_order) and a.pade_order >= 1, "analysis.pade_order", "an integer >= 1", a.pade_order)
-    _require(a.integrator_tol >= 0, "analysis.integrator_tol", ">= 0 (0: off)", a.integrator_tol)
-    _require(a.step_duration is None or a.step_duration > 0, "analysis.step_duration", "> 0 s or null",
+    require(_is_int(a.pade_order) and a.pade_order >= 1, "analysis.pade_order", "an integer >= 1", a.pade_order)
+    require(a.integrator_tol >= 0, "analysis.integrator_tol", ">= 0 (0: off)", a.integrator_tol)
+    require(a.step_duration is None or a.step_duration > 0, "analysis.step_duration", "> 0 s or null",
              a.step_duration)
 
 
@@ -372,7 +368,7 @@ def record_loop(cfg: StabilityConfig, controller_cfg, reference: Waveform | None
     h = cfg.sim.dt
     reference = excitation_reference(cfg) if reference is None else reference
     plant = make_plant(cfg.plant, cfg.valve, h, batch=1, device=resolve_device(cfg.sim.device))
-    controller = make_controller(controller_cfg, h, policy=cfg.policy, plant=cfg.plant)
+    controller = make_controller(controller_cfg, h, policy=cfg.policy)
     res = simulate(
         plant, controller, reference, make_disturbances(cfg.noise), h=h, duration=cfg.sim.duration,
         seed=cfg.seed, y0=cfg.sim.y0, trace_dt=cfg.estimation.sample_dt,
