@@ -87,7 +87,7 @@ reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done ## Pipeline step 
 	$(TIMED) report -- $(BIN)/python -m valve_torchrl.report reproduce_dir=$(REPRO)
 
 reproduce-seeds: $(STAMP) ## Both arms x 5 seeds, their stability, and the aggregate table (runs/reproduce-seeds)
-	test -d $(SEEDS_DIR)/train || $(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) \
+	$(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) resume=true \
 	  hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 $(QUIET) $(TRAIN_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/train
 	for d in $(SEEDS_DIR)/train/*/; do \
 	  name=$$($(BIN)/python -c "import json; t = json.load(open('$$d/training.json')); print(t['curriculum'] + '_s' + str(t['seed']))"); \
