@@ -8,7 +8,7 @@ export WANDB_MODE ?= offline
 export OMP_NUM_THREADS ?= 2
 
 .DEFAULT_GOAL := help
-.PHONY: help venv test test-all lint bench clean train curriculum sweep \
+.PHONY: help venv test test-all lint bench clean train curriculum sweeps tune \
         reproduce reproduce-quick reproduce-seeds reproduce-train reproduce-eval reproduce-stability \
         reproduce-report
 
@@ -22,10 +22,15 @@ SEEDS_DIR ?= runs/reproduce-seeds
 EXPERIMENTS := expt1_constant,expt1_doe,expt2_benchmark,expt3a_noise_reference,expt3b_noise_plant_input,expt3c_noise_plant_output,expt4_vibration,expt5_arbitrary,expt6_perturbation
 QUIET := train.progress=false
 TRAIN_ARGS ?=
+BUDGET ?= 1.0
+LAUNCHER ?= joblib
+TRIALS ?= 24
+# A sweep resumes in its own directory: make sweep-X again continues it (finished jobs are skipped).
+SWEEP_DIR = runs/multirun/sweep-$*_b$(BUDGET)
 TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(REPRO) --step
 
 help: ## List the targets
-	@grep -hE '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-18s\033[0m %s\n", $$1, $$2}'
+	@grep -hE '^[a-zA-Z0-9_%-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-18s\033[0m %s\n", $$1, $$2}'
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -55,9 +60,17 @@ train: $(STAMP) ## One stage: make train ARGS="grade=I_1 agent=ddpg_paper seed=0
 curriculum: $(STAMP) ## The graded curriculum for one seed: make curriculum ARGS="seed=1"
 	$(BIN)/python -m valve_torchrl.train curriculum=graded $(ARGS)
 
-sweep: $(STAMP) ## Both arms over 5 seeds with the joblib launcher (2 workers): make sweep
-	$(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) hydra/launcher=joblib hydra.launcher.n_jobs=2 \
-	  threads=1 $(QUIET) $(ARGS)
+sweeps: ## List the sensitivity sweeps of conf/sweep/ (run one with make sweep-<name>)
+	@for f in conf/sweep/*.yaml; do printf "  sweep-%-16s %s\n" $$(basename $$f .yaml) "$$(sed -n 2p $$f | cut -c3-)"; done
+
+sweep-%: $(STAMP) ## One sweep of conf/sweep/ and its table: make sweep-reward_scale [BUDGET=0.2] [LAUNCHER=submitit_slurm]
+	status=0; $(BIN)/python -m valve_torchrl.train -m sweep=$* curriculum.budget_scale=$(BUDGET) hydra/launcher=$(LAUNCHER) \
+	  resume=true $(QUIET) $(ARGS) hydra.sweep.dir=$(SWEEP_DIR) || status=$$?; \
+	$(BIN)/python -m valve_torchrl.report reproduce_dir=null sweep_dir=$(SWEEP_DIR) && exit $$status
+
+tune: $(STAMP) ## Optuna search at grade I, best trial -> conf/agent/tuned.yaml: make tune [TRIALS=24] [BUDGET=1.0]
+	$(BIN)/python -m valve_torchrl.train hparams_search=grade1_optuna hydra.sweeper.n_trials=$(TRIALS) \
+	  curriculum.budget_scale=$(BUDGET) $(QUIET) $(ARGS) hydra.sweep.dir=runs/multirun/tune_b$(BUDGET)_$$(date +%Y-%m-%d_%H-%M-%S)
 
 reproduce: $(STAMP) ## The paper end to end: train, every experiment, stability, report (runs/reproduce)
 	$(MAKE) reproduce-report REPRO=runs/reproduce SCALE=1.0

@@ -1,6 +1,7 @@
 # python -m valve_torchrl.report                                   (runs/reproduce/report.{md,html})
 # python -m valve_torchrl.report seeds_dir=runs/reproduce-seeds    (the seeds aggregate first, embedded)
 # python -m valve_torchrl.report seeds_dir=runs/reproduce-seeds reproduce_dir=null   (the aggregate alone)
+# python -m valve_torchrl.report sweep_dir=runs/multirun/... reproduce_dir=null       (a sweep's table, plot)
 # Schema: valve_torchrl.reporting.report.ReportConfig.
 defaults:
   - base_report
@@ -8,6 +9,7 @@ defaults:
 
 reproduce_dir: runs/reproduce   # null: no report, only the aggregate
 seeds_dir: null                 # a seeds study: evaluate its policies into <seeds_dir>/aggregate/
+sweep_dir: null                 # any train multirun: table and plot into <sweep_dir>/aggregate/
 out_md: null                    # null: <reproduce_dir>/report.md
 out_html: null                  # null: <reproduce_dir>/report.html
 experiments: [expt1_constant, expt2_benchmark, expt5_arbitrary]   # the aggregate's experiments
@@ -16,6 +18,6 @@ eval_overrides: []              # extra evaluate overrides for the aggregate; qu
 
 hydra:
   run:
-    dir: ${first_set:${reproduce_dir},${seeds_dir}}/.report_logs/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${first_set:${reproduce_dir},${seeds_dir},${sweep_dir}}/.report_logs/${now:%Y-%m-%d_%H-%M-%S}
   job:
     chdir: false

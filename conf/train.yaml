@@ -11,6 +11,9 @@ defaults:
   - exploration: ou
   - logger: csv
   - curriculum: single
+  - sweep: null            # a sensitivity sweep of conf/sweep/, for -m: sweep=reward_scale
+  - hparams_search: null   # an Optuna search, for -m: hparams_search=grade1_optuna
+  - override hydra/launcher: joblib
 
 valve:
   fS: ${mul:8.4,${grade.friction}}
@@ -36,13 +39,17 @@ train:
 seed: 0
 resume: false
 init_from: null
-threads: null          # torch threads; the sweep and reproduce-seeds targets run 1 per job
+threads: null          # torch threads; null: all cores, or cores // n_jobs in a multirun job
 
 hydra:
   run:
     dir: runs/train/${curriculum.name}_${grade.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: runs/train-multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${curriculum.name}_s${seed}
+  sweep:  # every job of a multirun in its own directory, named by its overrides
+    dir: runs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [threads, train.progress, resume, init_from, logger, curriculum.budget_scale,
+                       train.episodes, env.num_envs, agent.compile, sweep, hparams_search]

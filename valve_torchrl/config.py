@@ -8,6 +8,7 @@ The values live in ``conf/``; these dataclasses give them types. Entry points co
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -330,6 +331,10 @@ def register() -> None:
         OmegaConf.register_new_resolver("mul", _mul)
     if not OmegaConf.has_resolver("max"):
         OmegaConf.register_new_resolver("max", lambda *xs: max(float(x) for x in xs))
+    # conf/hydra/launcher/<name>.yaml shares its name with the launcher plugin's schema on purpose:
+    # Hydra then validates our settings against the plugin's dataclass. Each file is complete
+    # (_target_ and every field), so it stays valid when Hydra stops matching schemas by name.
+    warnings.filterwarnings("ignore", message=r"\s*'hydra/launcher/\w+' is validated against ConfigStore schema")
     cs = ConfigStore.instance()
     cs.store(name="base_evaluate", node=EvaluateConfig)
     cs.store(name="base_train", node=TrainConfig)

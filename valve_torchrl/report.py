@@ -1,9 +1,11 @@
-"""``python -m valve_torchrl.report [reproduce_dir=runs/reproduce] [seeds_dir=runs/reproduce-seeds]``.
+"""``python -m valve_torchrl.report [reproduce_dir=runs/reproduce] [seeds_dir=...] [sweep_dir=...]``.
 
 Thin entry point: compose ``conf/report.yaml`` and hand it to
 ``valve_torchrl.reporting.report.run_report``, which builds the seeds aggregate into
 ``<seeds_dir>/aggregate/`` when ``seeds_dir`` is set, then ``report.md`` and ``report.html`` in
-``reproduce_dir`` when that is set (``reproduce_dir=null`` builds the aggregate alone). Hydra's
+``reproduce_dir`` when that is set (``reproduce_dir=null`` builds the aggregate alone).
+``sweep_dir=runs/multirun/...`` turns any train multirun into ``<sweep_dir>/aggregate/sweep.{md,json,png}``
+(``analysis.sweep``). Hydra's
 own logs go to ``<target>/.report_logs/<date>_<time>``, out of the way of the results.
 """
 
@@ -25,7 +27,7 @@ OmegaConf.register_new_resolver(
 def main(cfg: DictConfig) -> dict:
     c: ReportConfig = OmegaConf.to_object(cfg)
     out = run_report(c.reproduce_dir, c.seeds_dir, out_md=c.out_md, out_html=c.out_html,
-                     experiments=c.experiments, eval_overrides=c.eval_overrides)
+                     experiments=c.experiments, eval_overrides=c.eval_overrides, sweep_dir=c.sweep_dir)
     return {k: None if v is None else str(v) for k, v in out.items()}
 
 

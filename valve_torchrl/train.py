@@ -1,23 +1,68 @@
 """``python -m valve_torchrl.train grade=I_1 agent=ddpg_paper seed=0`` (Hydra app).
 
-``curriculum=graded`` runs the paper's seven stages; ``-m curriculum=graded,direct seed=0,1,2,3,4
-hydra/launcher=joblib`` sweeps both arms over seeds. Thin entry point: compose, then
-``training.curriculum.run_training``.
+``curriculum=graded`` runs the paper's seven stages. With ``-m`` it is a sweep: ``-m
+curriculum=graded,direct seed=0,1,2,3,4`` (both arms over seeds), ``-m sweep=reward_scale`` (a
+sensitivity study of ``conf/sweep/``) or ``-m hparams_search=grade1_optuna`` (an Optuna search),
+on the launcher ``hydra/launcher=joblib`` (default), ``submitit_local``, ``submitit_slurm`` or
+``ray``. Thin entry point: compose, then ``training.curriculum.run_training``.
+
+The task function returns the objective of a search, the final policy's validation IAE (lower
+is better), so Hydra sweepers such as Optuna can minimise it. A failed job writes its error to
+``error.txt`` in its directory before re-raising, so the sweep's aggregation can report it.
 """
 
 from __future__ import annotations
 
+import logging
+import os
+import traceback
+from pathlib import Path
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig, open_dict
 
 from valve_torchrl import config  # noqa: F401  (registers schemas and resolvers)
 from valve_torchrl.training.curriculum import run_training
 
+log = logging.getLogger(__name__)
+
+def job_threads(hydra_cfg) -> int | None:
+    """Torch threads for a job of a multirun: the cores it gets, or None (all) for a single run.
+
+    joblib runs ``n_jobs`` jobs side by side on this machine: ``cores // n_jobs`` each (OpenMP
+    processes that share cores spin-wait against each other, 10x slower). Cluster launchers
+    (submitit, Ray) give each job ``cpus_per_task`` / ``num_cpus`` cores.
+    """
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        return None
+    launcher = hydra_cfg.launcher
+    cores = os.cpu_count() or 1
+    if "n_jobs" in launcher:
+        n_jobs = launcher.n_jobs if launcher.n_jobs > 0 else cores
+        return max(1, cores // n_jobs)
+    if "cpus_per_task" in launcher:
+        return launcher.cpus_per_task or 1
+    remote = launcher.get("ray", {}).get("remote", {})
+    return int(remote.get("num_cpus", 1))
+
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
-def main(cfg: DictConfig) -> dict:
-    return run_training(cfg, HydraConfig.get().runtime.output_dir)
+def main(cfg: DictConfig) -> float:
+    hc = HydraConfig.get()
+    out_dir = Path(hc.runtime.output_dir)
+    if cfg.threads is None:
+        with open_dict(cfg):
+            cfg.threads = job_threads(hc)
+    try:
+        summary = run_training(cfg, out_dir)
+    except Exception as exc:
+        if hc.mode == RunMode.MULTIRUN:  # the other jobs go on; aggregation reports this one
+            (out_dir / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}")
+            log.error("job %s failed: %s: %s", hc.job.num, type(exc).__name__, exc)
+        raise
+    return summary["objective"]["value"]
 
 
 if __name__ == "__main__":

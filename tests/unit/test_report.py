@@ -226,7 +226,7 @@ def test_missing_stability_and_figure(tmp_path):
 def test_no_reproduce_dir_raises(tmp_path):
     with pytest.raises(FileNotFoundError, match="reproduce_dir"):
         R.build_report(tmp_path / "absent")
-    with pytest.raises(ValueError, match="both null"):
+    with pytest.raises(ValueError, match="all null"):
         R.run_report(None, None)
     with pytest.raises(FileNotFoundError, match="no train/"):
         R.run_report(tmp_path)
@@ -305,5 +305,5 @@ def test_run_report_builds_into_the_run(tmp_path):
     root = tmp_path / "r"
     shutil.copytree(FIXTURE, root)
     out = R.run_report(root)
-    assert out == {"aggregate": None, "report": root / "report.md"}
+    assert out == {"sweep": None, "aggregate": None, "report": root / "report.md"}
     assert (root / "report.html").is_file()

@@ -151,6 +151,7 @@ class ReportConfig:
 
     reproduce_dir: str | None = "runs/reproduce"
     seeds_dir: str | None = None
+    sweep_dir: str | None = None  # any train multirun: its table and plot into <sweep_dir>/aggregate/
     out_md: str | None = None  # None: <reproduce_dir>/report.md
     out_html: str | None = None  # None: <reproduce_dir>/report.html
     experiments: list[str] = field(
@@ -703,16 +704,24 @@ def build_report(reproduce_dir: str | Path, out_md: str | Path | None = None,
 
 def run_report(reproduce_dir: str | Path | None, seeds_dir: str | Path | None = None, *,
                out_md: str | Path | None = None, out_html: str | Path | None = None,
-               experiments: Sequence[str] | None = None, eval_overrides: Sequence[str] = ()) -> dict[str, Any]:
-    """The report app's work: the seeds aggregate (if `seeds_dir`), then the report (if `reproduce_dir`).
+               experiments: Sequence[str] | None = None, eval_overrides: Sequence[str] = (),
+               sweep_dir: str | Path | None = None) -> dict[str, Any]:
+    """The report app's work: a sweep's aggregate (if `sweep_dir`), the seeds aggregate (if
+    `seeds_dir`), then the report (if `reproduce_dir`).
 
     Returns
     -------
     dict
-        ``{"aggregate": path of aggregate.md or None, "report": path of report.md or None}``.
+        ``{"sweep": path of sweep.md or None, "aggregate": path of aggregate.md or None,
+        "report": path of report.md or None}``.
     """
-    if reproduce_dir is None and seeds_dir is None:
-        raise ValueError("reproduce_dir and seeds_dir are both null: set at least one")
+    if reproduce_dir is None and seeds_dir is None and sweep_dir is None:
+        raise ValueError("reproduce_dir, seeds_dir and sweep_dir are all null: set at least one")
+    sweep_md = None
+    if sweep_dir is not None:
+        from valve_torchrl.analysis.sweep import run_sweep_aggregation
+
+        sweep_md = run_sweep_aggregation(sweep_dir)["md"]
     agg_md = None
     if seeds_dir is not None:
         from valve_torchrl.analysis.aggregate import DEFAULT_EXPERIMENTS, run_aggregation
@@ -727,4 +736,4 @@ def run_report(reproduce_dir: str | Path | None, seeds_dir: str | Path | None = 
             raise FileNotFoundError(f"reproduce_dir: {root} holds no train/, eval/ or stability/ "
                                     "results; run the reproduce pipeline first (or reproduce_dir=null)")
         report = build_report(reproduce_dir, out_md, out_html, aggregate_md=agg_md)
-    return {"aggregate": agg_md, "report": report}
+    return {"sweep": sweep_md, "aggregate": agg_md, "report": report}

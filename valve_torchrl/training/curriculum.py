@@ -66,6 +66,12 @@ def plan_stages(cfg: TrainConfig) -> list[StageSpec]:
     return specs
 
 
+def _final_return(returns: list[float], window: int) -> float:
+    """Mean return of the stage's last ``window`` episodes (the promotion rule's running mean)."""
+    tail = returns[-window:]
+    return sum(tail) / len(tail) if tail else math.nan
+
+
 def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None, on_start=None) -> dict[str, Any]:
     """Train the configured stage or curriculum into ``out_dir``; returns the summary.
 
@@ -82,7 +88,8 @@ def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None, on_start=N
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json"))
     config_dict = OmegaConf.to_container(cfg, resolve=True)
     t0 = time.perf_counter()
-    summary: dict[str, Any] = {"curriculum": typed.curriculum.name, "seed": typed.seed, "stages": []}
+    summary: dict[str, Any] = {"curriculum": typed.curriculum.name, "seed": typed.seed, "threads": typed.threads,
+                               "stages": []}
     prev_ckpt = Path(typed.init_from) if typed.init_from else None
     for i, stage in enumerate(stages):
         stage_dir = out_dir if single else out_dir / "stages" / stage.name
@@ -94,7 +101,9 @@ def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None, on_start=N
         summary["stages"].append({"stage": stage.name, "grade": stage.grade.name, "L": stage.L, "fS": stage.f_s,
                                   "fD": stage.f_d, "episodes": res.episodes, "budget": stage.episodes,
                                   "frames": res.frames, "updates": res.updates, "wall_s": res.wall_s,
-                                  "promoted": res.promoted, "reason": res.reason})
+                                  "promoted": res.promoted, "reason": res.reason,
+                                  "final_return": _final_return(res.returns, stage.promote_window),
+                                  "validation": res.validation})
         prev_ckpt = stage_dir / "checkpoint.pt"
     if not single:
         shutil.copyfile(prev_ckpt.parent / "policy.pt", out_dir / "policy.pt")
@@ -102,6 +111,11 @@ def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None, on_start=N
 
         plot_learning_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
                              out_dir / "learning_curves.png", title=f"{typed.curriculum.name}, seed {typed.seed}")
+    last = summary["stages"][-1]
+    # The objective of a hyperparameter search (lower is better): the final policy's IAE on the
+    # fixed validation step of the last stage's plant
+    summary["objective"] = {"name": "validation_iae", "value": last["validation"]["iae"]}
+    summary["final_return"] = last["final_return"]
     summary["wall_s"] = time.perf_counter() - t0
     summary["stage_wall_s"] = sum(s["wall_s"] for s in summary["stages"])
     atomic_write_json(out_dir / "training.json", summary)

@@ -84,6 +84,8 @@ class StageResult:
     promoted: bool
     reason: str
     returns: list[float] = field(repr=False, default_factory=list)
+    #: The fixed validation scenario with the final policy: episode, iae, settling_time_s, ...
+    validation: dict[str, float] = field(default_factory=dict)
 
 
 def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
@@ -261,7 +263,7 @@ def train_stage(
     # Restore state: a warm start from another stage, or this stage's own checkpoint
     signature = network_signature(cfg, action_spec)
     counters = {"episodes": 0, "frames": 0, "updates": 0, "rounds": 0, "wall_s": 0.0, "returns": [],
-                "done": False, "promoted": False, "reason": ""}
+                "done": False, "promoted": False, "reason": "", "validation": {}}
     source = resumed or warm
     if source is not None:
         check_signature(source["signature"], signature, ckpt_path if resumed else init_from)
@@ -274,6 +276,9 @@ def train_stage(
         counters.update(resumed["counters"])
         if counters["done"]:
             log.info("stage %s already finished (%s)", stage.name, counters["reason"])
+            if not counters.get("validation"):  # checkpoints from before the final validation
+                counters["validation"] = {"episode": counters["episodes"],
+                                          **_validation(actor, cfg, stage, valve, action_spec)}
             return _result(out_dir, counters)
 
     if on_start is not None:
@@ -366,6 +371,7 @@ def train_stage(
             every = cfg.train.validate_every
             if ep_now // every != (ep_now - len(rows)) // every:
                 val = _validation(actor, cfg, stage, valve, action_spec)
+                counters["validation"] = {"episode": ep_now, **val}
                 if logger is not None:
                     for k, v in val.items():
                         logger.log_scalar(f"val/{k}", v, step=ep_now)
@@ -381,6 +387,8 @@ def train_stage(
             elif finished:
                 counters["reason"] = f"budget of {stage.episodes} episodes reached"
             counters["done"] = finished
+            if finished and counters["validation"].get("episode") != ep_now:  # the final policy's
+                counters["validation"] = {"episode": ep_now, **_validation(actor, cfg, stage, valve, action_spec)}
             if finished or ep_now - last_ckpt >= cfg.train.checkpoint_every:
                 checkpoint()
                 last_ckpt = ep_now
@@ -404,7 +412,8 @@ def train_stage(
 
 def _result(out_dir: Path, c: dict) -> StageResult:
     return StageResult(out_dir=out_dir, episodes=c["episodes"], frames=c["frames"], updates=c["updates"],
-                       wall_s=c["wall_s"], promoted=c["promoted"], reason=c["reason"], returns=list(c["returns"]))
+                       wall_s=c["wall_s"], promoted=c["promoted"], reason=c["reason"], returns=list(c["returns"]),
+                       validation=dict(c.get("validation") or {}))
 
 
 def _sample_blocks(rb: TensorDictReplayBuffer, n_updates: int, batch_size: int):

@@ -1,0 +1,123 @@
+"""Sweep aggregation on fixture job directories, the tuned-agent writer, and per-job threads."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import pytest
+import yaml
+from hydra.types import RunMode
+from omegaconf import OmegaConf
+
+from valve_torchrl.analysis import sweep as S
+from valve_torchrl.train import job_threads
+from valve_torchrl.training.tuning import render_tuned_agent
+
+
+def make_job(root, num, overrides, *, iae=None, travel=None, ret=None, error=None):
+    """A job directory as the train app leaves it: .hydra/, then training.json or error.txt."""
+    d = root / f"{num}_job"
+    (d / ".hydra").mkdir(parents=True)
+    (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    (d / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"job": {"num": num}}}))
+    if iae is not None:
+        doc = {"stages": [{"validation": {"iae": iae, "valve_travel": travel, "settling_time_s": 10.0,
+                                          "overshoot_pct": 1.0}, "final_return": ret}],
+               "objective": {"name": "validation_iae", "value": iae}, "final_return": ret, "stage_wall_s": 1.0}
+        (d / "training.json").write_text(json.dumps(doc))
+    elif error is not None:
+        (d / "error.txt").write_text(error + "\n\nTraceback ...")
+    return d
+
+
+@pytest.fixture
+def sweep_dir(tmp_path):
+    # reward.scale = 1, 0.1 over seeds 0-2 (one seed of 0.1 unfinished), -1 failing, in job order;
+    # the directory names sort differently from the job numbers (10 < 2 as text)
+    vals = {(1, 0): (100.0, 50.0, 900.0), (1, 1): (300.0, 70.0, 800.0), (1, 2): (200.0, 60.0, 1000.0),
+            (0.1, 0): (400.0, 20.0, 500.0), (0.1, 1): (600.0, 40.0, 700.0)}
+    num = 0
+    for scale in (1, 0.1):
+        for seed in range(3):
+            ov = [f"reward.scale={scale}", f"seed={seed}", "hydra.launcher.n_jobs=2", "threads=1"]
+            if (scale, seed) in vals:
+                iae, travel, ret = vals[scale, seed]
+                make_job(tmp_path, num + 10 * (num == 2), ov, iae=iae, travel=travel, ret=ret)
+            else:
+                make_job(tmp_path, num + 10 * (num == 2), ov)
+            num += 1
+    make_job(tmp_path, 20, ["reward.scale=-1", "seed=0", "hydra.launcher.n_jobs=2", "threads=1"],
+             error="ConfigError: reward.scale must be > 0, got -1.0")
+    return tmp_path
+
+
+def test_jobs_are_read_in_job_order_with_their_status(sweep_dir):
+    jobs = S.find_jobs(sweep_dir)
+    assert [j.num for j in jobs] == [0, 1, 3, 4, 5, 12, 20]
+    assert [j.status for j in jobs] == ["ok"] * 4 + ["unfinished", "ok", "failed"]
+    assert jobs[0].overrides == {"reward.scale": "1", "seed": "0", "threads": "1"}  # hydra.* dropped
+    assert jobs[-1].error == "ConfigError: reward.scale must be > 0, got -1.0"
+    assert S.swept_keys(jobs) == ["reward.scale"]  # seed and constant threads are not swept
+
+
+def test_summary_table_medians_and_failures(sweep_dir):
+    summary = S.summarize(S.find_jobs(sweep_dir))
+    rows = summary["rows"]
+    assert [r["value"] for r in rows] == ["reward.scale=1", "reward.scale=0.1", "reward.scale=-1"]
+    assert summary["n_jobs"] == 7 and summary["n_failed"] == 1
+    # hand-computed medians of the fixture values
+    assert rows[0]["validation_iae"]["median"] == 200.0 and rows[0]["valve_travel"]["median"] == 60.0
+    assert rows[0]["final_return"]["median"] == 900.0 and rows[0]["seeds"] == ["0", "1", "2"]
+    assert rows[1]["validation_iae"]["median"] == 500.0 and rows[1]["unfinished"] and rows[1]["seeds"] == ["0", "1"]
+    assert rows[2]["validation_iae"]["n"] == 0 and rows[2]["validation_iae"]["median"] is None
+    assert rows[2]["failed"][0]["error"].startswith("ConfigError: reward.scale must be > 0")
+    md = S.render_markdown(summary)
+    assert "| reward.scale=1 | 3 | 200 [" in md and "| reward.scale=-1 | 0 (+1 failed/unfinished) | n/a" in md
+    assert "reward.scale must be > 0, got -1.0" in md
+
+
+def test_median_ci_bounds():
+    ci = S.median_ci([1.0, 2.0, 3.0, 4.0, 100.0])
+    assert ci["median"] == 3.0 and 1.0 <= ci["ci_low"] <= 3.0 <= ci["ci_high"] <= 100.0
+    one = S.median_ci([5.0, math.nan])  # NaN skipped: one value, no interval
+    assert one["n"] == 1 and one["median"] == 5.0 and one["ci_low"] is None
+    same = S.median_ci([2.0, 2.0, 2.0])
+    assert same["ci_low"] == same["ci_high"] == 2.0
+
+
+def test_write_sweep_files(sweep_dir, tmp_path):
+    paths = S.run_sweep_aggregation(sweep_dir)
+    assert {p.name for p in paths.values()} == {"sweep.json", "sweep.md", "sweep.png"}
+    assert all(p.is_file() and p.parent == sweep_dir / "aggregate" for p in paths.values())
+    assert json.loads(paths["json"].read_text())["rows"][0]["validation_iae"]["values"] == [100.0, 300.0, 200.0]
+
+
+def test_not_a_sweep_dir_is_refused(tmp_path):
+    with pytest.raises(FileNotFoundError, match="holds no job directories"):
+        S.run_sweep_aggregation(tmp_path)
+
+
+def test_tuned_agent_text():
+    text = render_tuned_agent({"agent.lr_actor": 3e-4, "agent.batch_size": 128}, 1234.5, "ddpg_paper", "runs/x")
+    doc = yaml.safe_load(text)
+    assert doc == {"defaults": ["ddpg_paper", "_self_"], "name": "tuned", "lr_actor": 3e-4, "batch_size": 128}
+    assert "validation IAE 1234.5" in text
+    with pytest.raises(ValueError, match="exploration.sigma_pct"):
+        render_tuned_agent({"agent.tau": 1e-3, "exploration.sigma_pct": 2.0}, 1.0, "ddpg_paper", "x")
+    with pytest.raises(ValueError, match="no agent"):
+        render_tuned_agent({}, 1.0, "ddpg_paper", "x")
+
+
+def test_job_threads(monkeypatch):
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+
+    def hc(mode, launcher):
+        return SimpleNamespace(mode=mode, launcher=OmegaConf.create(launcher))
+
+    assert job_threads(hc(RunMode.RUN, {"n_jobs": 2})) is None  # a single run: all cores
+    assert job_threads(hc(RunMode.MULTIRUN, {"n_jobs": 2})) == 4
+    assert job_threads(hc(RunMode.MULTIRUN, {"n_jobs": -1})) == 1
+    assert job_threads(hc(RunMode.MULTIRUN, {"n_jobs": 16})) == 1
+    assert job_threads(hc(RunMode.MULTIRUN, {"cpus_per_task": 3})) == 3
+    assert job_threads(hc(RunMode.MULTIRUN, {"cpus_per_task": None})) == 1
+    assert job_threads(hc(RunMode.MULTIRUN, {"ray": {"remote": {"num_cpus": 2}}})) == 2
