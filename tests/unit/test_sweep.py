@@ -6,10 +6,14 @@ from types import SimpleNamespace
 
 import pytest
 import yaml
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.types import RunMode
 from omegaconf import OmegaConf
 
 from valve_torchrl.analysis import sweep as S
+from valve_torchrl.config import CONF_DIR, validate_train
 from valve_torchrl.train import job_threads
 from valve_torchrl.training.tuning import render_tuned_agent
 
@@ -121,3 +125,31 @@ def test_job_threads(monkeypatch):
     assert job_threads(hc(RunMode.MULTIRUN, {"cpus_per_task": 3})) == 3
     assert job_threads(hc(RunMode.MULTIRUN, {"cpus_per_task": None})) == 1
     assert job_threads(hc(RunMode.MULTIRUN, {"ray": {"remote": {"num_cpus": 2}}})) == 2
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (CONF_DIR / "sweep").glob("*.yaml")))
+def test_every_sweep_composes_at_each_of_its_values(compose_cfg, name):
+    """Each value of each sweep of conf/sweep/ composes into a valid train config, and lands."""
+    cfg = compose_cfg("train", [f"sweep={name}"])
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        params = compose("train", overrides=[f"sweep={name}"], return_hydra_config=True).hydra.sweeper.params
+    assert params, name
+    parser = OverridesParser.create()
+    for key, spec in params.items():
+        (ov,) = parser.parse_overrides([f"{key}={spec}"])
+        values = list(ov.sweep_iterator())
+        assert len(values) >= 2, (key, values)
+        for value in values:
+            point = compose_cfg("train", [f"sweep={name}", ov.get_key_element() + "=" + _text(value)])
+            validate_train(OmegaConf.to_object(point))
+            if key in ("reward", "curriculum"):  # a group: the option's own name
+                assert point[key].name == value
+            else:
+                assert OmegaConf.to_container(OmegaConf.create({"v": OmegaConf.select(point, key)}))["v"] == value
+    if name != "arms":  # the grade-I studies
+        assert cfg.grade.name == "I_1"
+
+
+def _text(value):
+    return "[" + ",".join(map(str, value)) + "]" if isinstance(value, list) else str(value)
