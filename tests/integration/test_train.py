@@ -65,6 +65,27 @@ def test_resume_after_a_kill_is_bit_identical(compose_cfg, tmp_path):
     assert strip[0] == strip[1]
 
 
+def test_resume_of_a_stage_killed_before_its_first_checkpoint_starts_it_over(compose_cfg, tmp_path):
+    over = [*TINY, "train.checkpoint_every=100"]
+    run_training(compose_cfg("train", over), tmp_path / "whole")
+
+    def kill(counters):
+        raise Interrupt  # after the first round: 10 episodes logged, no checkpoint yet
+
+    with pytest.raises(Interrupt):
+        run_training(compose_cfg("train", over), tmp_path / "killed", on_round=kill)
+    assert len(rows(tmp_path / "killed" / "metrics.csv")) == 10
+    assert not (tmp_path / "killed" / "checkpoint.pt").exists()
+    with pytest.raises(FileExistsError, match="refusing to overwrite"):  # without resume: refused
+        run_training(compose_cfg("train", over), tmp_path / "killed")
+    run_training(compose_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    a, b = params(tmp_path / "whole" / "checkpoint.pt"), params(tmp_path / "killed" / "checkpoint.pt")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert [r["return"] for r in rows(tmp_path / "killed" / "metrics.csv")] == \
+        [r["return"] for r in rows(tmp_path / "whole" / "metrics.csv")]
+
+
 def test_resume_of_a_finished_run_changes_nothing(compose_cfg, tmp_path):
     run_training(compose_cfg("train", TINY), tmp_path)
     before = (tmp_path / "checkpoint.pt").read_bytes()

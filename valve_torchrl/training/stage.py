@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -225,6 +226,8 @@ def train_stage(
     ckpt_path = out_dir / "checkpoint.pt"
     resumed = load_checkpoint(ckpt_path) if resume and ckpt_path.exists() else None
     if resumed is None:
+        if resume:
+            _discard_unsaved_start(out_dir)
         guard_fresh(out_dir, STAGE_FILES)
     warm = load_checkpoint(init_from) if init_from is not None and resumed is None else None
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -408,6 +411,23 @@ def train_stage(
     atomic_write_json(out_dir / "stage.json", {"stage": stage.name, "grade": OmegaConf.to_container(
         OmegaConf.structured(grade)), **{k: v for k, v in counters.items() if k != "returns"}})
     return _result(out_dir, counters)
+
+
+def _discard_unsaved_start(out_dir: Path) -> None:
+    """Resuming a stage that was killed before its first checkpoint: it starts over.
+
+    Its ``metrics.csv`` and logger folders hold only episodes that no checkpoint knows of, and
+    the restarted stage rewrites them from episode 1 (the same seed, so the same episodes). A
+    finished stage (``policy.pt``) is never touched; ``guard_fresh`` then refuses it.
+    """
+    if (out_dir / "policy.pt").exists() or (out_dir / "checkpoint.pt").exists():
+        return
+    stale = [p for p in (out_dir / "metrics.csv", out_dir / "logs", out_dir / "wandb") if p.exists()]
+    for p in stale:
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    if stale:
+        log.warning("%s: killed before its first checkpoint; starting it over (removed %s)", out_dir,
+                    ", ".join(p.name for p in stale))
 
 
 def _result(out_dir: Path, c: dict) -> StageResult:
