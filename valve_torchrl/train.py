@@ -28,6 +28,7 @@ from valve_torchrl.training.curriculum import run_training
 
 log = logging.getLogger(__name__)
 
+
 def job_threads(hydra_cfg) -> int | None:
     """Torch threads for a job of a multirun: the cores it gets, or None (all) for a single run.
 

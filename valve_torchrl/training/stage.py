@@ -424,7 +424,10 @@ def _discard_unsaved_start(out_dir: Path) -> None:
         return
     stale = [p for p in (out_dir / "metrics.csv", out_dir / "logs", out_dir / "wandb") if p.exists()]
     for p in stale:
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
     if stale:
         log.warning("%s: killed before its first checkpoint; starting it over (removed %s)", out_dir,
                     ", ".join(p.name for p in stale))
