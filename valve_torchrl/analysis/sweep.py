@@ -196,7 +196,9 @@ def render_markdown(summary: Mapping[str, Any], title: str = "Sweep") -> str:
              f"Swept: {', '.join(summary['keys']) or '(nothing but seeds)'}; {summary['n_jobs']} jobs, "
              f"{summary['n_failed']} failed. Each cell: median over seeds [{conf} % bootstrap CI of the median]. "
              "Validation IAE and valve travel: the final policy on the fixed validation step of the last "
-             "stage's plant; final return: mean of the last 50 training episodes (unscaled reward).", "",
+             "stage's plant; final return: mean of the last 50 training episodes (unscaled reward). "
+             "A percentile bootstrap of a median only returns values among the seeds: with 3 seeds the "
+             "interval is about their range.", "",
              "| value | seeds | " + " | ".join(label for _, label, _ in SWEEP_METRICS) + " |",
              "|---|---|" + "---|" * len(SWEEP_METRICS)]
     for r in summary["rows"]:
@@ -232,6 +234,9 @@ def plot_sweep(summary: Mapping[str, Any], path: str | Path, title: str = "Sweep
                         capsize=4, zorder=2)
         ax.set_xticks(x, [r["value"].split("=", 1)[-1] if len(summary["keys"]) == 1 else r["value"] for r in rows],
                       rotation=30, ha="right", fontsize=8)
+        finite = [v for r in rows for v in r[key]["values"]]
+        if finite and min(finite) > 0 and max(finite) > 20 * min(finite):  # IAE spans decades
+            ax.set_yscale("log")
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3)
     fig.suptitle(f"{title}: {', '.join(summary['keys']) or 'seeds'} (median, "
