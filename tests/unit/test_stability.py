@@ -184,8 +184,12 @@ def _cfg(**changes) -> StabilityConfig:
     return cfg
 
 
-def test_default_typed_config_is_valid():
-    validate_stability(_cfg())
+def test_default_typed_config_is_valid_and_the_papers():
+    cfg = _cfg()
+    validate_stability(cfg)  # raises on an invalid default
+    for part in (cfg.estimation.controller, cfg.estimation.plant):  # SPEC section 4: np = 3, nz = 2
+        assert (part.n_poles, part.n_zeros) == (3, 2)
+    assert cfg.excitation == "reference" and cfg.reference.name == "benchmark"
 
 
 @pytest.mark.parametrize(
