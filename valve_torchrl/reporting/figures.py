@@ -83,7 +83,12 @@ def plot_case_grid(case_traces: dict[str, str | Path], out_png: str | Path, titl
         _flows(ax, read_trace(path))
         ax.set_title(case, fontsize=9)
         ax.set_xlabel("t, s")
-    for ax in list(axes.flat)[n:]:
+    return _save_grid(fig, axes, n, title, out_png)
+
+
+def _save_grid(fig, axes, n_used: int, title: str, out_png: str | Path) -> Path:
+    """Hide a grid's unused panels, title it, save it as PNG and close it."""
+    for ax in list(axes.flat)[n_used:]:
         ax.set_visible(False)
     fig.suptitle(title)
     out_png = Path(out_png)
@@ -131,10 +136,4 @@ def plot_learning_curves(metrics_csvs: Sequence[str | Path], out_png: str | Path
         ax.grid(alpha=0.3)
         total += len(ret)
     axes.flat[0].legend(fontsize=8, loc="lower right")
-    for ax in list(axes.flat)[n:]:
-        ax.set_visible(False)
-    fig.suptitle(title)
-    out_png = Path(out_png)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return _save_grid(fig, axes, n, title, out_png)
