@@ -6,6 +6,7 @@ Each runs the real command line in a subprocess (Hydra's launchers start their o
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -74,7 +75,9 @@ def test_submitit_local_two_jobs(tmp_path):
 
 
 def test_optuna_search_of_three_trials_writes_the_tuned_agent(tmp_path):
+    # a copy of conf/ stands in for the checkout's, so the committed agent/tuned.yaml stays as it is
     sweep, conf = tmp_path / "search", tmp_path / "conf"
+    shutil.copytree(CONF_DIR, conf)
     tuned = conf / "agent" / "tuned.yaml"
     res = train("hparams_search=grade1_optuna", "hydra.sweeper.n_trials=3", *TINY, f"hydra.sweep.dir={sweep}",
                 f"hydra.callbacks.tuned_agent.path={tuned}")
@@ -85,10 +88,11 @@ def test_optuna_search_of_three_trials_writes_the_tuned_agent(tmp_path):
     assert results["best_value"] == pytest.approx(min(trials))  # the train app's return value, minimised
 
     # agent=tuned composes from the written file: ddpg_paper with the best trial's values
+    assert "best trial, validation IAE" in tuned.read_text()
     GlobalHydra.instance().clear()
     try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose("train", overrides=["agent=tuned", "curriculum=graded", f"hydra.searchpath=[file://{conf}]"])
+        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+            cfg = compose("train", overrides=["agent=tuned", "curriculum=graded"])
     finally:
         GlobalHydra.instance().clear()
     assert cfg.agent.name == "tuned" and list(cfg.agent.actor.hidden) == [3]
