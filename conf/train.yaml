@@ -44,12 +44,15 @@ threads: null          # torch threads; null: all cores, or cores // n_jobs in a
 hydra:
   run:
     dir: runs/train/${curriculum.name}_${grade.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:  # every job of a multirun in its own directory, named by its overrides
+  sweep:  # every job of a multirun in its own directory, named by its overrides, e.g.
+          # 3_reward:hybrid_x10+seed:0 (no '=' or ',': the path works unquoted in policy=...)
     dir: runs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${path_safe:${hydra.job.override_dirname}}
   job:
     chdir: false
     config:
       override_dirname:
+        kv_sep: ":"
+        item_sep: "+"
         exclude_keys: [threads, train.progress, resume, init_from, logger, curriculum.budget_scale,
                        train.episodes, env.num_envs, agent.compile, sweep, hparams_search]

@@ -8,6 +8,7 @@ The values live in ``conf/``; these dataclasses give them types. Entry points co
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -325,10 +326,22 @@ def _mul(*xs: float) -> float:
     return math.prod(float(x) for x in xs)
 
 
+def _path_safe(text: str) -> str:
+    """A job directory name that a Hydra override takes unquoted (``policy=<dir>/policy.pt``).
+
+    Hydra's grammar refuses ``=``, ``,``, brackets and quotes in an unquoted value; the train
+    app's ``override_dirname`` already joins with ``:`` and ``+``, and list values such as
+    ``[64,64]`` become ``64-64`` here.
+    """
+    return re.sub(r"[\[\]'\" ]", "", str(text)).replace(",", "-")
+
+
 def register() -> None:
     """Register the schemas and the ``mul`` resolver (idempotent; entry points call it)."""
     if not OmegaConf.has_resolver("mul"):
         OmegaConf.register_new_resolver("mul", _mul)
+    if not OmegaConf.has_resolver("path_safe"):
+        OmegaConf.register_new_resolver("path_safe", _path_safe)
     if not OmegaConf.has_resolver("max"):
         OmegaConf.register_new_resolver("max", lambda *xs: max(float(x) for x in xs))
     # conf/hydra/launcher/<name>.yaml shares its name with the launcher plugin's schema on purpose:

@@ -40,8 +40,8 @@ def test_joblib_sweep_a_bad_value_fails_its_job_only_and_all_are_aggregated(tmp_
 
     dirs = job_dirs(sweep)
     # named by their overrides (grade from TINY; the run-only keys are left out)
-    assert [d.name for d in dirs] == ["0_grade=I_1,reward.scale=1,seed=0", "1_grade=I_1,reward.scale=0.1,seed=0",
-                                      "2_grade=I_1,reward.scale=-1,seed=0"]
+    assert [d.name for d in dirs] == ["0_grade:I_1+reward.scale:1+seed:0", "1_grade:I_1+reward.scale:0.1+seed:0",
+                                      "2_grade:I_1+reward.scale:-1+seed:0"]
     for d in dirs[:2]:  # the other jobs finished, each in its own directory
         for name in ("training.json", "policy.pt", "checkpoint.pt", "metrics.csv"):
             assert (d / name).is_file(), (d, name)
@@ -68,7 +68,7 @@ def test_submitit_local_two_jobs(tmp_path):
     res = train("-m", "hydra/launcher=submitit_local", "seed=0,1", *TINY, f"hydra.sweep.dir={sweep}")
     assert res.returncode == 0, res.stderr[-3000:]
     dirs = job_dirs(sweep)
-    assert [d.name for d in dirs] == ["0_grade=I_1,seed=0", "1_grade=I_1,seed=1"]
+    assert [d.name for d in dirs] == ["0_grade:I_1+seed:0", "1_grade:I_1+seed:1"]
     seeds = [json.loads((d / "training.json").read_text())["seed"] for d in dirs]
     assert seeds == [0, 1] and all((d / "policy.pt").is_file() for d in dirs)
     assert (sweep / ".submitit").is_dir()  # the jobs really went through submitit

@@ -153,3 +153,15 @@ def test_every_sweep_composes_at_each_of_its_values(compose_cfg, name):
 
 def _text(value):
     return "[" + ",".join(map(str, value)) + "]" if isinstance(value, list) else str(value)
+
+
+@pytest.mark.parametrize("dirname", ["grade:I_1+reward.scale:-1+seed:0", "agent.actor.hidden:[64,64]+seed:2",
+                                     "exploration.decay:3e-05+seed:1", "reward:hybrid_x0p01+seed:0"])
+def test_job_directories_work_unquoted_in_an_override(dirname):
+    """What the train app names a job directory parses back as a plain path value (Hydra's grammar)."""
+    from valve_torchrl.config import _path_safe
+
+    path = f"/runs/multirun/x/3_{_path_safe(dirname)}/policy.pt"
+    (ov,) = OverridesParser.create().parse_overrides([f"policy={path}"])
+    assert ov.value() == path
+    assert "[" not in path and "=" not in path
