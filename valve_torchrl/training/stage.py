@@ -185,7 +185,7 @@ def _make_update(loss, optim, target_updater, actor_params, critic_params, grad_
         torch.nn.utils.clip_grad_norm_(actor_params, grad_clip, foreach=True)
         torch.nn.utils.clip_grad_norm_(critic_params, grad_clip, foreach=True)
         optim.step()
-        optim.zero_grad(set_to_none=False)  # zeroing in place beats reallocating tiny grads (~10 %)
+        optim.zero_grad(set_to_none=True)
         target_updater.step()
         return la, lv
 
