@@ -7,8 +7,7 @@ module
 
 1. reads every job (:func:`find_jobs`): its number, its overrides, its status (``ok``,
    ``failed``, ``unfinished``) and, when ``ok``, the final policy's metrics from
-   ``training.json``: the validation step's IAE, valve travel, settling time and overshoot on the
-   last stage's plant, and the final return (mean of the last 50 episodes, unscaled reward);
+   ``training.json``: the validation step's IAE and valve travel on the last stage's plant, and the final return (mean of the last 50 episodes, unscaled reward);
 2. finds the swept keys (:func:`swept_keys`): the overrides whose value differs between jobs,
    ``seed`` aside, which is what the statistics run over;
 3. summarises each sweep value (:func:`summarize`): the seeds that finished, the failed ones with
@@ -40,6 +39,7 @@ from valve_torchrl.analysis.aggregate import (
     BOOTSTRAP_RESAMPLES,
     BOOTSTRAP_SEED,
     CONFIDENCE,
+    MIN_BOOTSTRAP_SEEDS,
 )
 from valve_torchrl.io import atomic_write_json, atomic_write_text
 
@@ -48,14 +48,13 @@ log = logging.getLogger(__name__)
 __all__ = ["SWEEP_METRICS", "SweepJob", "find_jobs", "median_ci", "run_sweep_aggregation", "summarize",
            "swept_keys", "write_sweep"]
 
-#: (key, label, lower is better) of the metrics summarised per sweep value.
+#: (key, label) of the metrics summarised per sweep value.
 SWEEP_METRICS = (
-    ("validation_iae", "validation IAE", True),
-    ("valve_travel", "valve travel, %", True),
-    ("final_return", "final return (last 50 episodes)", False),
+    ("validation_iae", "validation IAE"),
+    ("valve_travel", "valve travel, %"),
+    ("final_return", "final return (last 50 episodes)"),
 )
 SEED_KEY = "seed"
-MIN_CI_SEEDS = 2
 
 
 @dataclass(frozen=True)
@@ -76,10 +75,7 @@ def _job_metrics(doc: Mapping[str, Any]) -> dict[str, float]:
     objective = doc.get("objective") or {"value": val.get("iae", math.nan)}  # older runs: none
     return {"validation_iae": float(objective["value"]),
             "valve_travel": float(val.get("valve_travel", math.nan)),
-            "settling_time_s": float(val.get("settling_time_s", math.nan)),
-            "overshoot_pct": float(val.get("overshoot_pct", math.nan)),
-            "final_return": float(doc.get("final_return", math.nan)),
-            "wall_s": float(doc.get("stage_wall_s", math.nan))}
+            "final_return": float(doc.get("final_return", math.nan))}
 
 
 def find_jobs(sweep_dir: str | Path) -> list[SweepJob]:
@@ -129,12 +125,12 @@ def median_ci(values: Sequence[float], *, confidence: float = CONFIDENCE, n_resa
     -------
     dict
         ``{"n", "median", "ci_low", "ci_high", "values"}``. The interval is None with fewer than
-        :data:`MIN_CI_SEEDS` values; with all values equal it is that value (no spread to resample).
+        :data:`~valve_torchrl.analysis.aggregate.MIN_BOOTSTRAP_SEEDS` values; with all values equal it is that value (no spread to resample).
     """
     v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
     out: dict[str, Any] = {"n": int(v.size), "median": float(np.median(v)) if v.size else None,
                            "ci_low": None, "ci_high": None, "values": v.tolist()}
-    if v.size < MIN_CI_SEEDS:
+    if v.size < MIN_BOOTSTRAP_SEEDS:
         return out
     if np.all(v == v[0]):
         out.update(ci_low=float(v[0]), ci_high=float(v[0]))
@@ -174,7 +170,7 @@ def summarize(jobs: Sequence[SweepJob], keys: Sequence[str] | None = None,
                        for j in group if j.status == "failed"],
             "unfinished": [str(j.run_dir) for j in group if j.status == "unfinished"],
         }
-        for key, _, _ in SWEEP_METRICS:
+        for key, _ in SWEEP_METRICS:
             row[key] = median_ci([j.metrics[key] for j in ok], confidence=confidence)
         rows[value] = row
     return {"keys": keys, "confidence": confidence, "n_jobs": len(jobs),
@@ -199,12 +195,12 @@ def render_markdown(summary: Mapping[str, Any], title: str = "Sweep") -> str:
              "stage's plant; final return: mean of the last 50 training episodes (unscaled reward). "
              "A percentile bootstrap of a median only returns values among the seeds: with 3 seeds the "
              "interval is about their range.", "",
-             "| value | seeds | " + " | ".join(label for _, label, _ in SWEEP_METRICS) + " |",
+             "| value | seeds | " + " | ".join(label for _, label in SWEEP_METRICS) + " |",
              "|---|---|" + "---|" * len(SWEEP_METRICS)]
     for r in summary["rows"]:
         n_bad = len(r["failed"]) + len(r["unfinished"])
         seeds = f"{len(r['seeds'])}" + (f" (+{n_bad} failed/unfinished)" if n_bad else "")
-        lines.append(f"| {r['value']} | {seeds} | " + " | ".join(_cell(r[k]) for k, _, _ in SWEEP_METRICS) + " |")
+        lines.append(f"| {r['value']} | {seeds} | " + " | ".join(_cell(r[k]) for k, _ in SWEEP_METRICS) + " |")
     failures = [(r["value"], f) for r in summary["rows"] for f in r["failed"]]
     if failures:
         lines += ["", "Failed jobs:", ""]
@@ -222,7 +218,7 @@ def plot_sweep(summary: Mapping[str, Any], path: str | Path, title: str = "Sweep
     rows = summary["rows"]
     fig, axes = plt.subplots(1, len(SWEEP_METRICS), figsize=(4.2 * len(SWEEP_METRICS), 4.0), squeeze=False)
     x = np.arange(len(rows))
-    for ax, (key, label, _) in zip(axes[0], SWEEP_METRICS, strict=True):
+    for ax, (key, label) in zip(axes[0], SWEEP_METRICS, strict=True):
         for i, r in enumerate(rows):
             m = r[key]
             ax.plot(np.full(len(m["values"]), i), m["values"], "o", color="0.6", ms=4, zorder=1)
