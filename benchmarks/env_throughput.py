@@ -10,8 +10,10 @@ with uniform random actions in [-1, 1] (the valve slips at most agent steps):
   (no resets: episodes simply run on past 150 steps);
 - ``env.rollout``: ``env.rollout(n, RandomPolicy(action_spec), break_when_any_done=False)``, with
   TorchRL's auto-reset every 150 steps (and on out-of-range flows) and the stacking of the output;
-- ``engine``: ``LoopEngine.run`` with a held command (``HeldCommand``), one call per agent step
-  of 10 plant steps, exactly as the env drives it, without TorchRL;
+- ``engine``: ``LoopEngine.run(..., record=False)`` with a held command (``HeldCommand``), one
+  call per agent step of 10 plant steps, exactly as the env drives it, without TorchRL. It takes
+  each sample period whole (one matrix product, ``LoopEngine._period_step``), so it is faster
+  than the step-by-step kernel, and ``env/engine`` is what TorchRL and the env's bookkeeping add;
 - ``kernel``: a plain eager torch loop written here from SPEC section 1 (stiction valve, then the
   exact fractional-delay FOPTD update, one simulator step at a time, batched, float64). It is
   checked against the engine to 1e-9 before it is timed. The target's "TorchRL overhead" is
@@ -171,7 +173,7 @@ def make_engine(B: int, n: int):
         eng.reset(y0, r0)
         for u in commands:
             cmd.command = u
-            eng.run(r)
+            eng.run(r, record=False)
 
     return run
 

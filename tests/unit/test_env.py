@@ -173,10 +173,10 @@ def test_default_construction_is_the_nominal_grade_VI_plant(B):
     td = env.reset()
     torch.testing.assert_close(td["plant_params"], torch.tensor([[2.5, 8.4, 3.524]]).expand(B, 3))
     # Zero action = u = 50 %: the valve slips at once to 50 - fD; the flow feels it 2.5 s later,
-    # so it is unchanged at t = 1 s and 2 s and has moved at t = 3 s.
+    # so it is unchanged at t = 1 s and 2 s (to rounding) and has moved at t = 3 s.
     ys, _ = step_actions(env, torch.zeros(3, B))
-    torch.testing.assert_close(ys[1], ys[0], rtol=0, atol=0)
-    torch.testing.assert_close(ys[2], ys[0], rtol=0, atol=0)
+    torch.testing.assert_close(ys[1], ys[0], rtol=1e-13, atol=0)
+    torch.testing.assert_close(ys[2], ys[0], rtol=1e-13, atol=0)
     assert bool((ys[3] > ys[0]).all())
     torch.testing.assert_close(env.engine.x, torch.full((B,), 50.0 - 3.524, **f64), rtol=0, atol=1e-12)
 
@@ -494,9 +494,20 @@ def test_env_never_touches_the_global_rng():
 def test_nan_action_is_a_clear_error_naming_action():
     env = ValveEnv(batch_size=[3], seed=0)
     td = env.reset()
+    env.step(td.set("action", torch.zeros(3, 1)))
+    before = [t.clone() for t in (env.engine.z, env.engine.x, env.engine.c, env.engine.hist, env.t_step)]
+    n_before = env.engine.n
     a = torch.tensor([[0.0], [float("nan")], [0.0]])
     with pytest.raises(FloatingPointError, match=r"action.*NaN.*\[1\]"):
         env.step(td.set("action", a))
+    # Nothing was lost: the loop is where it was, and the next good action steps on from there.
+    after = (env.engine.z, env.engine.x, env.engine.c, env.engine.hist, env.t_step)
+    for b, c in zip(before, after, strict=True):
+        torch.testing.assert_close(b, c, rtol=0, atol=0)
+    assert env.engine.n == n_before
+    nxt = env.step(td.set("action", torch.zeros(3, 1)))["next"]
+    assert env.t_step.tolist() == [2, 2, 2] and env.engine.n == n_before + env.substeps
+    assert bool(torch.isfinite(nxt["observation"]).all())
 
 
 def test_out_of_range_action_is_clipped():

@@ -81,14 +81,17 @@ CASES = [  # (L, fS, fD): whole, fractional, zero and sub-step delays; sticky an
 ]
 
 
-@pytest.mark.parametrize("controller", ["pid", "sampled"])
-def test_engine_matches_stepwise_loop(controller):
+@pytest.mark.parametrize(("controller", "input_noise"), [("pid", True), ("sampled", True), ("sampled", False)])
+def test_engine_matches_stepwise_loop(controller, input_noise):
+    """Without input noise a sampled controller runs on the engine's whole-period path."""
     h, n = 0.1, 6000
     B = len(CASES)
     gen = torch.Generator().manual_seed(3)
     r = (40 + 40 * (torch.arange(n) // 1500 % 2)).to(torch.float64).expand(B, -1).clone()
-    d_in = 2.0 * torch.randn(B, n, generator=gen, dtype=torch.float64).repeat_interleave(1, 1)
+    d_in = 2.0 * torch.randn(B, n, generator=gen, dtype=torch.float64)
     d_in = d_in[:, ::10].repeat_interleave(10, 1)  # held at 1 Hz
+    if not input_noise:
+        d_in.zero_()
     d_out = 0.5 * torch.randn(B, n, generator=gen, dtype=torch.float64)
     Ls, fSs, fDs = (torch.tensor(v, dtype=torch.float64) for v in zip(*CASES, strict=True))
     plant = Plant.build("foptd", K, T, Ls, fSs, fDs, h, B)
@@ -100,14 +103,41 @@ def test_engine_matches_stepwise_loop(controller):
     y0 = torch.full((B,), 30.0, dtype=torch.float64)
     eng.reset(y0, r[:, 0])
     # Two calls, to cross a call boundary mid-hold.
-    recs = [eng.run(r[:, :2345], d_in[:, :2345], d_out[:, :2345]),
-            eng.run(r[:, 2345:], d_in[:, 2345:], d_out[:, 2345:])]
+    d_in_run = d_in if input_noise else None
+    recs = [eng.run(r[:, :2345], *(None if d is None else d[:, :2345] for d in (d_in_run, d_out))),
+            eng.run(r[:, 2345:], *(None if d is None else d[:, 2345:] for d in (d_in_run, d_out)))]
     y = torch.cat([rc.y for rc in recs], 1).numpy()
     x = torch.cat([rc.x for rc in recs], 1).numpy()
     for b, (L, fS, fD) in enumerate(CASES):
         ys, xs, _ = naive_loop(h, L, fS, fD, r[b].numpy(), d_in[b].numpy(), d_out[b].numpy(), 30.0, law, every)
         np.testing.assert_allclose(y[b], ys, rtol=0, atol=1e-9 * 100, err_msg=f"case {CASES[b]}")
         np.testing.assert_allclose(x[b], xs, rtol=0, atol=1e-9 * 100, err_msg=f"case {CASES[b]}")
+
+
+@pytest.mark.parametrize("kind", ["foptd", "foptd_perturbed", "perturbation"])
+@pytest.mark.parametrize("delays", ["shared", "per_env"])
+def test_whole_periods_equal_the_general_chunks(kind, delays):
+    """The whole-period path against the general chunked path of the same engine (``whole_periods=
+    False``, itself checked step by step above): a PID sampled every 0.5 s (its derivative filter
+    is a pre-filter with ``Phi != 1``) and output noise, over call boundaries that split periods."""
+    h, n, B = 0.1, 3000, 4
+    L = torch.tensor([2.5, 0.35, 0.0, 1.55]) if delays == "per_env" else 2.5
+    gen = torch.Generator().manual_seed(11)
+    r = (40 + 30 * (torch.arange(n) // 700 % 2)).to(torch.float64).expand(B, -1).clone()
+    d_out = 0.3 * torch.randn(B, n, generator=gen, dtype=torch.float64)
+    recs = {}
+    for whole in (True, False):
+        plant = Plant.build(kind, K, T, L, torch.tensor([8.4, 4.2, 0.84, 0.0]), torch.tensor([3.524, 1.762, 0.3524, 0.0]), h, B)
+        eng = LoopEngine(plant, PID(dt=0.5, **GAINS), h, whole_periods=whole)
+        assert (eng._period is not None) == whole
+        eng.reset(torch.tensor([30.0, 50.0, 20.0, 60.0]), r[:, 0])
+        cuts = [0, 7, 1003, 1010, n]  # mid-period, at a sample instant, shorter than a period
+        parts = [eng.run(r[:, a:b], d_out=d_out[:, a:b]) for a, b in zip(cuts, cuts[1:], strict=False)]
+        recs[whole] = {f: torch.cat([getattr(p, f) for p in parts], 1) for f in ("y", "y_true", "u", "x")}
+        recs[whole]["state"] = torch.cat([eng.z, eng.c, eng.x[:, None], eng.u[:, None]], 1)
+    assert float(recs[False]["x"].diff(dim=1).abs().gt(0).sum()) > 50  # the valves do move
+    for f in recs[True]:
+        torch.testing.assert_close(recs[True][f], recs[False][f], rtol=1e-11, atol=1e-11, msg=f)
 
 
 def test_partial_reset_leaves_others_untouched():
@@ -132,6 +162,12 @@ def test_nan_command_is_a_clear_error():
     eng = LoopEngine(Plant.build("foptd", K, T, 2.5, 8.4, 3.524, h, 1), Broken(dt=h), h)
     eng.reset(torch.tensor([10.0]), torch.tensor([10.0]))
     r = torch.cat([torch.full((1, 30), 40.0), torch.full((1, 30), 60.0)], 1).to(torch.float64)
+    with pytest.raises(FloatingPointError, match=r"NaN in the loop.*step 30 \(t = 3.000 s\)"):
+        eng.run(r)
+    # The same on the whole-period path (sampled every 1 s): the instant at 3 s is named.
+    eng = LoopEngine(Plant.build("foptd", K, T, 2.5, 8.4, 3.524, h, 1), Broken(dt=1.0), h)
+    assert eng._period is not None
+    eng.reset(torch.tensor([10.0]), torch.tensor([10.0]))
     with pytest.raises(FloatingPointError, match=r"NaN in the loop.*step 30 \(t = 3.000 s\)"):
         eng.run(r)
 

@@ -36,4 +36,4 @@ def reward(cfg: RewardConfig, y: torch.Tensor, e: torch.Tensor) -> tuple[torch.T
     else:
         raise ValueError(f"reward.kind must be one of {REWARD_KINDS}, got {cfg.kind!r}")
     out = (y <= 0) | (y > cfg.max_flow)
-    return torch.where(out, torch.full_like(r, cfg.penalty), r), out
+    return torch.where(out, cfg.penalty, r), out

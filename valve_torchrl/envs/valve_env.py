@@ -128,6 +128,7 @@ class ValveEnv(EnvBase):
         self._drawn_all = False  # True once a full reset has drawn every env's episode
         self.reference = torch.zeros(B, dtype=torch.float64, device=self.device)
         self.t_step = torch.zeros(B, dtype=torch.int64, device=self.device)  # agent steps this episode
+        self._seen_now: dict[str, torch.Tensor] = {}
         self._make_spec()
         self._set_seed(seed)
 
@@ -163,20 +164,34 @@ class ValveEnv(EnvBase):
         steps = self.t_step[:, None] * self.substeps + offset + torch.arange(K, device=self.device)
         return self.disturbances.at(self._drawn, steps, self.sim_dt)
 
-    def _observe(self) -> TensorDict:
-        """Observation at the current sample instant (what the agent sees)."""
+    def _seen(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flow and error the agent sees at the current sample instant, ``(B,)`` each."""
         d_ref, _, d_out = self._disturbance_at(0, 1)
         y = self.engine.y_now() + (0.0 if d_out is None else d_out[:, 0])
         r_seen = self.reference + (0.0 if d_ref is None else d_ref[:, 0])
-        e = r_seen - y
-        obs = torch.stack([y, e, self.engine.c[:, 0]], -1)
-        self._last_y, self._last_e = y, e
+        # A dict, not attributes: EnvBase is an nn.Module, whose __setattr__ costs ~10 us a call.
+        self._seen_now["y"], self._seen_now["e"] = y, r_seen - y
+        return y, self._seen_now["e"]
+
+    @property
+    def _last_y(self) -> torch.Tensor:
+        """Flow the agent saw at the last sample instant (with output noise), ``(B,)`` float64."""
+        return self._seen_now["y"]
+
+    @property
+    def _last_e(self) -> torch.Tensor:
+        """Error the agent saw at the last sample instant, ``(B,)`` float64."""
+        return self._seen_now["e"]
+
+    def _observe(self, y: torch.Tensor, e: torch.Tensor, **extra: torch.Tensor) -> TensorDict:
+        """The observation entries for seen flow ``y`` and error ``e``, plus ``extra`` entries."""
         return TensorDict(
             {
-                "observation": obs.to(torch.float32),
-                "reference": self.reference[:, None].to(torch.float32),
+                "observation": torch.stack([y, e, self.engine.c[:, 0]], -1).to(torch.float32),
+                "reference": self._reference_f32,
                 "valve_position": self.engine.x[:, None].to(torch.float32),
                 "plant_params": self.params,
+                **extra,
             },
             batch_size=self.batch_size,
             device=self.device,
@@ -205,32 +220,31 @@ class ValveEnv(EnvBase):
                 self._drawn[key][mask] = v
             full_y0 = torch.zeros(B, dtype=torch.float64, device=self.device).masked_scatter(mask, y0)
             self.engine.reset(full_y0, self.reference, mask=mask)
-        out = self._observe()
+        self._reference_f32 = self.reference[:, None].to(torch.float32)  # constant over an episode
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
-        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
-        return out
+        return self._observe(*self._seen(), done=false, terminated=false.clone(), truncated=false.clone())
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.batch_size[0])
-        if torch.isnan(action).any():
-            raise FloatingPointError(f"action: NaN in envs {torch.isnan(action).nonzero().flatten().tolist()}")
         # Out-of-range actions are clipped to the spec's [-1, 1], i.e. the valve's [0, 100] %.
+        # A NaN survives the clip, and the engine refuses it before it changes any state.
         self.command.command = action_to_command(action.clamp(-1.0, 1.0).to(torch.float64))
         K = self.substeps
         d_ref, d_in, d_out = self._disturbance_at(0, K)
         r_seen = self.reference[:, None].expand(-1, K)
         if d_ref is not None:
             r_seen = r_seen + d_ref
-        self.engine.run(r_seen, d_in, d_out)
-        self.t_step = self.t_step + 1
-        out = self._observe()
-        r, out_of_range = reward(self.reward_cfg, self._last_y, self._last_e)
+        try:
+            self.engine.run(r_seen, d_in, d_out, record=False)
+        except FloatingPointError:
+            bad = torch.isnan(action).nonzero().flatten().tolist()
+            if not bad:
+                raise
+            raise FloatingPointError(f"action: NaN in envs {bad}; the env's state is unchanged") from None
+        self.t_step.add_(1)  # in place: see _seen
+        y, e = self._seen()
+        r, out_of_range = reward(self.reward_cfg, y, e)
         terminated = out_of_range[:, None]
         truncated = (self.t_step >= self.episode_steps)[:, None] & ~terminated
-        out.update({
-            "reward": r[:, None].to(torch.float32),
-            "done": terminated | truncated,
-            "terminated": terminated,
-            "truncated": truncated,
-        })
-        return out
+        return self._observe(y, e, reward=r[:, None].to(torch.float32), done=terminated | truncated,
+                             terminated=terminated, truncated=truncated)

@@ -20,6 +20,15 @@ and including that step, and carries on. The result equals the step-by-step recu
 rounding (tested to 1e-9), at a fraction of the per-step torch overhead: that is what lets
 Expt-4's 2 million steps at h = 1 ms run in seconds.
 
+**Whole sample periods.** A sampled controller (``dt > h``) commands its valve only at sample
+instants, and in the hold that follows, with nothing added to the command, the valve cannot slip.
+So when the loop stands at a sample instant with a whole period ahead and no plant-input
+disturbance, nothing is speculative: the engine takes the period in one go (``_period_step``). It
+computes the command and the one valve update, and then every flow of the period, the process
+state at its end and the pre-filter state at its end as one product with matrices built once
+from powers of ``Phi``. That is a few dozen torch calls per period instead of the two chunks of
+the general path, and it is what the RL env runs on (tested equal to the general path to 1e-11).
+
 Controllers whose memory is not a linear filter of the error (the Capaci compensator, a PID with
 clamping anti-windup) set ``sequential = True``: ``step`` is called alone at each of their sample
 instants, and the held command between instants is still advanced in chunks.
@@ -157,9 +166,16 @@ class LoopEngine:
     max_chunk : int
         Longest speculative chunk, steps; longer chunks amortise torch overhead better but waste
         more work when a valve slips early in them.
+    whole_periods : bool
+        Take whole sample periods of a sampled controller in one go where that is exact (module
+        docstring). Off, every step goes through the general chunks; the two agree to rounding.
     """
 
-    def __init__(self, plant: Plant, controller: Controller, h: float, max_chunk: int = 2048):
+    # Longest sample period taken whole, in steps: the period matrices grow as its square.
+    MAX_PERIOD = 256
+
+    def __init__(self, plant: Plant, controller: Controller, h: float, max_chunk: int = 2048,
+                 whole_periods: bool = True):
         self.plant, self.controller, self.h = plant, controller, float(h)
         self.every = steps_per(controller.dt, h)
         proc = plant.process
@@ -180,6 +196,8 @@ class LoopEngine:
             self.pre_powers = ScanPowers(pre.Phi, self.max_chunk)
         else:
             self.pre_Gamma = None
+        use_periods = whole_periods and not controller.sequential and 1 < self.every <= self.MAX_PERIOD
+        self._period = _PeriodMaps(proc, pre if self.pre_Gamma is not None else None, self.every) if use_periods else None
         B = plant.batch
         self.n = 0  # global step: sample instants are where n % every == 0
         self.z = torch.zeros(B, proc.order, dtype=self.dtype, device=self.device)
@@ -224,7 +242,8 @@ class LoopEngine:
         r_seen: torch.Tensor,
         d_in: torch.Tensor | None = None,
         d_out: torch.Tensor | None = None,
-    ) -> LoopRecord:
+        record: bool = True,
+    ) -> LoopRecord | None:
         """Advance ``K`` simulator steps.
 
         Parameters
@@ -233,16 +252,23 @@ class LoopEngine:
             Reference the controller sees at each step, shape ``(B, K)``.
         d_in, d_out : torch.Tensor, optional
             Plant-input and plant-output disturbances, shape ``(B, K)``.
+        record : bool
+            Whether to return the signals; the RL env only needs the state at the end.
 
         Returns
         -------
-        LoopRecord
-            The committed signals of the ``K`` steps.
+        LoopRecord or None
+            The committed signals of the ``K`` steps (``None`` unless ``record``).
         """
         B, K = r_seen.shape
-        rec = LoopRecord(*(torch.empty(B, K, dtype=self.dtype, device=self.device) for _ in range(4)))
+        rec = LoopRecord(*(torch.empty(B, K, dtype=self.dtype, device=self.device) for _ in range(4))) if record else None
         done = 0
         while done < K:
+            if self._period is not None and d_in is None and self.n % self.every == 0 and K - done >= self.every:
+                sl = slice(done, done + self.every)
+                self._period_step(r_seen[:, sl], None if d_out is None else d_out[:, sl], rec, done)
+                done += self.every
+                continue
             n_chunk = min(self._plan(), K - done)
             sl = slice(done, done + n_chunk)
             accepted = self._chunk_step(
@@ -270,8 +296,13 @@ class LoopEngine:
         phase = self.n % self.every
         return 1 if phase == 0 else min(self.max_chunk, self.every - phase)
 
-    def _delayed_inputs(self, K: int) -> torch.Tensor:
-        """Valve positions ``x[n+j-m-1]`` for ``j = 0..K``, speculating a stuck valve, ``(B, K+1)``."""
+    def _delayed_inputs(self, K: int, x_next: torch.Tensor | None = None) -> torch.Tensor:
+        """Valve positions ``x[n+j-m-1]`` for ``j = 0..K``, shape ``(B, K+1)``.
+
+        Positions from step ``n`` on are ``x_next`` (shape ``(B,)``) when given, else the current
+        position: a stuck valve, speculated.
+        """
+        x_next = self.x if x_next is None else x_next
         if self.m_uniform is not None:  # one delay for the batch: plain ring slices, no gather
             m, D = self.m_uniform, self.hist_len
             n_past = min(K + 1, m + 1)  # x[n+j-m-1] lies in the past for j <= m
@@ -282,15 +313,15 @@ class LoopEngine:
                 past = torch.cat([self.hist[:, start:], self.hist[:, : n_past - (D - start)]], 1)
             if n_past == K + 1:
                 return past
-            return torch.cat([past, self.x[:, None].expand(-1, K + 1 - n_past)], 1)
+            return torch.cat([past, x_next[:, None].expand(-1, K + 1 - n_past)], 1)
         if K not in self._rel_cache:  # offsets from n, (B, K+1), and which reach into the past
             rel = torch.arange(K + 1, device=self.device) - 1 - self.m_col
             self._rel_cache[K] = (rel, rel < 0)
         rel, in_past = self._rel_cache[K]
         past = self.hist.gather(1, torch.remainder(rel + self.ptr, self.hist_len))
-        return torch.where(in_past, past, self.x[:, None])
+        return torch.where(in_past, past, x_next[:, None])
 
-    def _chunk_step(self, r_seen, d_in, d_out, rec: LoopRecord, offset: int) -> int:
+    def _chunk_step(self, r_seen, d_in, d_out, rec: LoopRecord | None, offset: int) -> int:
         """Speculate a stuck valve over the chunk, commit up to the first slip; returns steps done."""
         K = r_seen.shape[1]
         proc = self.plant.process
@@ -338,18 +369,54 @@ class LoopEngine:
             self.z = _apply(Z_now[:, k], self.Phi_T) + xa_k[:, None] * proc.Gamma0 + xb[:, k, None] * proc.Gamma1
 
         n_acc = k + 1
-        out = slice(offset, offset + n_acc)
-        rec.y[:, out] = y_meas[:, :n_acc]
-        rec.y_true[:, out] = y_true[:, :n_acc]
-        rec.u[:, out] = u[:, :n_acc]
-        rec.x[:, out] = self.x[:, None]
-        rec.x[:, offset + k] = x_new
-        self._push_history(n_acc, x_new)
+        if rec is not None:
+            out = slice(offset, offset + n_acc)
+            rec.y[:, out] = y_meas[:, :n_acc]
+            rec.y_true[:, out] = y_true[:, :n_acc]
+            rec.u[:, out] = u[:, :n_acc]
+            rec.x[:, out] = self.x[:, None]
+            rec.x[:, offset + k] = x_new
+        self._push_history(n_acc, self.x, x_new)
         self.c = C_next[:, k]
         self.u = u[:, k]
         self.x = x_new
         self.n += n_acc
         return n_acc
+
+    def _period_step(self, r_seen, d_out, rec: LoopRecord | None, offset: int) -> None:
+        """One whole sample period from a sample instant, without plant-input disturbance.
+
+        The command is set once and the valve updates once, at the instant; the rest of the
+        period is the linear loop under a known input (module docstring). ``r_seen`` and
+        ``d_out`` are ``(B, K)`` with ``K = every``.
+        """
+        K, maps, proc = self.every, self._period, self.plant.process
+        y0 = _apply(self.z, self._C_col)[:, 0]  # flow at the instant, (B,)
+        y0_meas = y0 if d_out is None else y0 + d_out[:, 0]
+        u = self.controller.output(self.c[:, None], r_seen[:, :1], y0_meas[:, None])[:, 0]
+        if torch.isnan(u).any():
+            raise FloatingPointError(f"NaN in the loop: controller {type(self.controller).__name__} returned "
+                                     f"NaN at step {self.n} (t = {self.n * self.h:.3f} s)")
+        x_new = stiction_step(self.x, u, self.plant.f_s, self.plant.f_d)
+        seq = self._delayed_inputs(K, x_new)  # x[n+j-m-1], j = 0..K, with x = x_new from n on
+        if proc.order == 1:
+            v = seq[:, 1:] * proc.Gamma0 + seq[:, :K] * proc.Gamma1  # (B, K)
+        else:
+            v = (seq[:, 1:, None] * proc.Gamma0[:, None, :] + seq[:, :K, None] * proc.Gamma1[:, None, :]).flatten(1)
+        out = torch.cat([self.z, v], 1) @ maps.process  # (B, K-1+n): y[n+1 .. n+K-1], z[n+K]
+        y_true = torch.cat([y0[:, None], out[:, : K - 1]], 1)
+        y_meas = y_true if d_out is None else y_true + d_out
+        if maps.prefilter is not None:
+            self.c = torch.cat([self.c, r_seen - y_meas], 1) @ maps.prefilter  # c[n+K]
+        if rec is not None:
+            rec.y[:, offset : offset + K] = y_meas
+            rec.y_true[:, offset : offset + K] = y_true
+            rec.u[:, offset : offset + K] = u[:, None]
+            rec.x[:, offset : offset + K] = x_new[:, None]
+        self._fill_history(K, x_new)
+        self.z = out[:, K - 1 :]
+        self.u, self.x = u, x_new
+        self.n += K
 
     def _outputs(self, C_now, r_seen, y_meas) -> torch.Tensor:
         """Commands over the chunk: the output map at sample instants, held in between.
@@ -361,16 +428,67 @@ class LoopEngine:
             return self.controller.output(C_now, r_seen, y_meas)
         return self.u[:, None].expand_as(r_seen)
 
-    def _push_history(self, n_acc: int, x_new: torch.Tensor) -> None:
-        """Record ``x`` for the committed steps: stuck for all but the last, then ``x_new``."""
+    def _fill_history(self, n_acc: int, x: torch.Tensor) -> None:
+        """Record the same position ``x`` for ``n_acc`` committed steps."""
+        D = self.hist_len
+        if n_acc >= D:  # only the last D positions survive
+            self.hist[:] = x[:, None]
+        else:
+            first = min(n_acc, D - self.ptr)
+            self.hist[:, self.ptr : self.ptr + first] = x[:, None]
+            if n_acc > first:
+                self.hist[:, : n_acc - first] = x[:, None]
+        self.ptr = (self.ptr + n_acc) % D
+
+    def _push_history(self, n_acc: int, x_stuck: torch.Tensor, x_new: torch.Tensor) -> None:
+        """Record ``x`` for the committed steps: ``x_stuck`` for all but the last, then ``x_new``."""
         D = self.hist_len
         stuck = min(n_acc - 1, D)
         start = (self.ptr + n_acc - 1 - stuck) % D  # only the last D positions survive
         # Plain slices (at most two, around the ring's end): advanced-index writes are far slower.
         first = min(stuck, D - start)
         if first:
-            self.hist[:, start : start + first] = self.x[:, None]
+            self.hist[:, start : start + first] = x_stuck[:, None]
         if stuck > first:
-            self.hist[:, : stuck - first] = self.x[:, None]
+            self.hist[:, : stuck - first] = x_stuck[:, None]
         self.hist[:, (self.ptr + n_acc - 1) % D] = x_new
         self.ptr = (self.ptr + n_acc) % D
+
+
+class _PeriodMaps:
+    """Matrices that advance the linear part of the loop over one sample period of ``K`` steps.
+
+    With the valve input known over the period, ``v_i = Gamma0 x[n+i-m] + Gamma1 x[n+i-m-1]``
+    (``i = 0..K-1``, shape ``(B, K n)`` flattened), and ``z[n+j] = Phi^j z[n] + sum_{i<j}
+    Phi^{j-1-i} v_i``:
+
+    - ``process`` ``(n + K n, K - 1 + n)`` maps ``[z[n], v]`` to ``[y[n+1 .. n+K-1], z[n+K]]``;
+    - ``prefilter`` ``(n_c + K, n_c)`` maps ``[c[n], e[n .. n+K-1]]`` to ``c[n+K]`` for a pre-filter
+      ``c[j+1] = Phi_c c[j] + Gamma_c e[j]``.
+
+    Both are built once, in float64, from repeated products of ``Phi`` (as ``ScanPowers`` is).
+    """
+
+    def __init__(self, proc: DiscreteLTI, pre: DiscreteLTI | None, K: int):
+        self.process = self._block(proc.Phi, proc.C, None, K)
+        self.prefilter = None if pre is None else self._block(pre.Phi, None, pre.Gamma0 + pre.Gamma1, K)
+
+    @staticmethod
+    def _block(Phi: torch.Tensor, C: torch.Tensor | None, Gamma: torch.Tensor | None, K: int) -> torch.Tensor:
+        """``C is not None``: the process map above; else the pre-filter map with input ``Gamma``."""
+        n = Phi.shape[0]
+        powers = [torch.eye(n, dtype=Phi.dtype, device=Phi.device)]
+        for _ in range(K):
+            powers.append(Phi @ powers[-1])  # Phi^j
+        if C is None:  # c[n+K] = Phi^K c[n] + sum_j Phi^{K-1-j} Gamma e[j]
+            rows = [powers[K].T] + [(powers[K - 1 - j] @ Gamma)[None, :] for j in range(K)]
+            return torch.cat(rows, 0)
+        M = torch.zeros(n + K * n, K - 1 + n, dtype=Phi.dtype, device=Phi.device)
+        for j in range(1, K):  # y[n+j] = C Phi^j z[n] + sum_{i<j} C Phi^{j-1-i} v_i
+            M[:n, j - 1] = C @ powers[j]
+            for i in range(j):
+                M[n + i * n : n + (i + 1) * n, j - 1] = C @ powers[j - 1 - i]
+        M[:n, K - 1 :] = powers[K].T  # z[n+K] = Phi^K z[n] + sum_i Phi^{K-1-i} v_i
+        for i in range(K):
+            M[n + i * n : n + (i + 1) * n, K - 1 :] = powers[K - 1 - i].T
+        return M
