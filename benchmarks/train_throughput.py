@@ -7,7 +7,9 @@ In one run, on the same replay contents:
   ``SoftUpdate.step``;
 - the levers, added one at a time: fused Adam (one optimiser, two groups), the fused soft update
   (one ``_foreach_lerp_``), sampling by direct index into the storage, ``torch.compile`` of the
-  loss forward and backward (guards on tensors only);
+  loss forward and backward (guards on tensors only), one storage index per block of updates,
+  Inductor's C++ wrapper, and ``FusedAdamStep`` (Adam's fused kernel without ``Adam.step``'s
+  Python bookkeeping);
 - ``project``: ``training.stage._make_update`` as training uses it;
 - ``training``: frames/s and updates/s of ``train_stage`` on grade I.1 at UTD 1 and at the default
   UTD, compile included (warm: the compile cost is reported separately).
@@ -22,12 +24,12 @@ import tempfile
 import time
 
 import torch
-from _common import median_time, setup, verdict, write_results
+from _common import interleaved_times, setup, verdict, write_results
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.objectives import SoftUpdate
 
-from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
+from valve_torchrl.agents.ddpg import FusedAdamStep, make_actor, make_critic, make_loss
 from valve_torchrl.config import GradeConfig, TrainConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.stage import (
@@ -38,7 +40,8 @@ from valve_torchrl.training.stage import (
     train_stage,
 )
 
-N_UPDATES = 2000
+N_UPDATES = 1000
+REPEATS = 7  # interleaved: each repeat runs every variant once
 BATCH = 64
 
 
@@ -81,14 +84,16 @@ def _plain_loop(rb):
     return step
 
 
-def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, direct: bool, compile: bool, block: bool = False):
+def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, direct: bool, compile: bool, block: bool = False,
+                cpp_wrapper: bool = False, short_adam: bool = False):
     loss, fsoft, ap, cp = _nets()
     soft = fsoft if fused_soft else SoftUpdate(loss, tau=1e-3)
     if fused_adam:
         optim = torch.optim.Adam([{"params": ap, "lr": 1e-4}, {"params": cp, "lr": 1e-3}], fused=True)
+        optim = FusedAdamStep(optim) if short_adam else optim
     else:
         optim = _TwoAdam(ap, cp)
-    update = _make_update(loss, optim, soft, ap, cp, 1.0, compile)
+    update = _make_update(loss, optim, soft, ap, cp, 1.0, compile, cpp_wrapper=cpp_wrapper)
 
     def sample():
         td = rb.storage[torch.randint(len(rb), (BATCH,))] if direct else rb.sample()
@@ -124,9 +129,11 @@ class _TwoAdam:
             o.zero_grad(set_to_none=set_to_none)
 
 
-def _rate(step, n=N_UPDATES) -> dict:
-    t = median_time(lambda: [step() for _ in range(n)], repeats=3, warmup=1)
-    return {"updates_per_s": n / t["median_s"], "ms_per_update": 1e3 * t["median_s"] / n}
+def _rates(steps: dict, n: int = N_UPDATES, repeats: int = REPEATS) -> dict:
+    """Updates/s of each variant, ``n`` updates per timed call, the variants interleaved."""
+    times = interleaved_times({name: (lambda s=s: [s() for _ in range(n)]) for name, s in steps.items()}, repeats)
+    return {name: {"updates_per_s": n / t["median_s"], "ms_per_update": 1e3 * t["median_s"] / n, "timing": t}
+            for name, t in times.items()}
 
 
 def _training(utd: float, episodes: int = 100) -> dict:
@@ -148,24 +155,33 @@ def _training(utd: float, episodes: int = 100) -> dict:
 def main() -> dict:
     setup()
     rb = _replay()
-    results = {"plain_torchrl": _rate(_plain_loop(rb))}
     levers = [
         ("project structure, no levers", dict(fused_adam=False, fused_soft=False, direct=False, compile=False)),
         ("+ fused Adam", dict(fused_adam=True, fused_soft=False, direct=False, compile=False)),
         ("+ fused soft update", dict(fused_adam=True, fused_soft=True, direct=False, compile=False)),
         ("+ direct storage index", dict(fused_adam=True, fused_soft=True, direct=True, compile=False)),
         ("+ torch.compile", dict(fused_adam=True, fused_soft=True, direct=True, compile=True)),
-        ("+ block sampling (project)", dict(fused_adam=True, fused_soft=True, direct=True, compile=True, block=True)),
+        ("+ block sampling", dict(fused_adam=True, fused_soft=True, direct=True, compile=True, block=True)),
+        ("+ C++ wrapper", dict(fused_adam=True, fused_soft=True, direct=True, compile=True, block=True,
+                               cpp_wrapper=True)),
+        ("+ FusedAdamStep (project)", dict(fused_adam=True, fused_soft=True, direct=True, compile=True, block=True,
+                                           cpp_wrapper=True, short_adam=True)),
     ]
+    # Build every variant first (Dynamo keeps one compiled graph per set of compile options, so
+    # each variant runs its own), then time them in turn within each repeat.
+    steps, first_call = {"plain_torchrl": _plain_loop(rb)}, {}
     for name, kw in levers:
         t0 = time.perf_counter()
-        step = _lever_loop(rb, **kw)
-        step()  # the first call compiles
-        results[name] = {**_rate(step), "first_call_s": time.perf_counter() - t0}
+        steps[name] = _lever_loop(rb, **kw)
+        steps[name]()  # the first call compiles
+        first_call[name] = time.perf_counter() - t0
+    results = _rates(steps)
+    for name, t in first_call.items():
+        results[name]["first_call_s"] = t
     _training(1.0, episodes=50)  # warm the compile caches
     results["training_utd_1"] = _training(1.0)
     results["training_utd_default"] = _training(TrainConfig().agent.utd)
-    best = results["+ block sampling (project)"]["updates_per_s"]
+    best = results["+ FusedAdamStep (project)"]["updates_per_s"]
     ref = results["plain_torchrl"]["updates_per_s"]
     results["target_updates_per_s"] = 1000.0
     results["speedup_vs_plain"] = best / ref

@@ -102,3 +102,130 @@ def test_exported_policy_equals_actor_in_percent(tmp_path):
     assert module.agent_dt == 1.0
     assert module(obs[None]).shape == (1, 500, 1)  # any leading shape
     np.testing.assert_array_less(-1e-6, module(obs).detach().numpy())
+
+
+def test_fused_adam_step_is_bit_identical_to_adam_step():
+    """The short path against ``torch.optim.Adam(fused=True).step`` itself, over steps with
+    changing gradients, a learning rate changed mid-way, and a state reloaded from a state_dict."""
+    from valve_torchrl.agents.ddpg import FusedAdamStep
+
+    def build():
+        torch.manual_seed(0)
+        actor, critic = make_actor(SPEC, [3], "tanh"), make_critic([50, 25], 25)
+        ap, cp = list(actor.parameters()), list(critic.parameters())
+        opt = torch.optim.Adam([{"params": ap, "lr": 1e-3}, {"params": cp, "lr": 1e-2, "weight_decay": 1e-4}],
+                               fused=True)
+        return ap + cp, opt
+
+    def grads(params, i):
+        g = torch.Generator().manual_seed(i)
+        for p in params:
+            p.grad = torch.randn(p.shape, generator=g)
+
+    p_ref, opt_ref = build()
+    p_new, opt_new = build()
+    short = FusedAdamStep(opt_new)
+    taken = []
+    for i in range(6):
+        if i == 3:
+            for o in (opt_ref, opt_new):
+                o.param_groups[0]["lr"] = 3e-4
+        grads(p_ref, i), grads(p_new, i)
+        taken.append(short.short)
+        opt_ref.step()
+        short.step()
+    assert taken == [False] + [True] * 5  # Adam's own first step, then the short way
+    for a, b in zip(p_ref, p_new, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    sd_ref, sd_new = opt_ref.state_dict(), opt_new.state_dict()
+    for k in sd_ref["state"]:
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(sd_ref["state"][k][name], sd_new["state"][k][name], rtol=0, atol=0)
+    # A resumed optimiser: state loaded from the checkpoint, then a fresh short step on top of it.
+    p_res, opt_res = build()
+    with torch.no_grad():
+        for a, b in zip(p_res, p_new, strict=True):
+            a.copy_(b)
+    opt_res.load_state_dict(copy.deepcopy(sd_new))
+    resumed = FusedAdamStep(opt_res)
+    for i in range(6, 9):
+        grads(p_ref, i), grads(p_res, i)
+        opt_ref.step()
+        resumed.step()
+    for a, b in zip(p_ref, p_res, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_fused_adam_step_follows_adam_when_gradients_come_and_go():
+    """Parameters without a gradient (the actor's TanhModule bounds in the training groups, or an
+    unused one) are left alone exactly as ``Adam.step`` leaves them."""
+    from valve_torchrl.agents.ddpg import FusedAdamStep
+
+    w, v = torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(2))
+    bound = torch.nn.Parameter(torch.ones(1), requires_grad=False)
+    opt = torch.optim.Adam([w, v, bound], lr=0.1, fused=True)
+    short = FusedAdamStep(opt)
+    w.grad, v.grad = torch.ones(3), torch.ones(2)
+    short.step()
+    assert short.short  # the bound has no state and no gradient: the short way still applies
+    short.step()
+    w.grad, v.grad = torch.ones(3), None  # v unused this step: Adam leaves it alone
+    assert not short.short
+    v_before = v.detach().clone()
+    short.step()
+    torch.testing.assert_close(v.detach(), v_before, rtol=0, atol=0)
+    assert float(opt.state[w]["step"]) == 3.0 and float(opt.state[v]["step"]) == 2.0
+    assert not opt.state.get(bound) and float(bound) == 1.0
+    with pytest.raises(ValueError, match="fused=True"):
+        FusedAdamStep(torch.optim.Adam([w], lr=0.1))
+
+
+def test_training_update_takes_the_short_adam_way_and_equals_adam():
+    """With the groups as ``train_stage`` builds them (the TanhModule bounds included), the short
+    way is taken from the second update on, and the parameters equal plain ``Adam.step``'s."""
+    from valve_torchrl.agents.ddpg import FusedAdamStep
+
+    results = {}
+    for short_way in (False, True):
+        torch.manual_seed(0)
+        actor, critic = make_actor(SPEC, [3], "tanh"), make_critic([50, 25], 25)
+        loss, upd = make_loss(actor, critic, 0.9, 1e-3)
+        ap, cp = list(loss.actor_network_params.values(True, True)), list(loss.value_network_params.values(True, True))
+        assert any(not p.requires_grad for p in ap)  # the bounds
+        opt = torch.optim.Adam([{"params": ap, "lr": 1e-3}, {"params": cp, "lr": 1e-2}], fused=True)
+        stepper = FusedAdamStep(opt) if short_way else opt
+        update = _make_update(loss, stepper, upd, ap, cp, 1.0, False)
+        for i in range(4):
+            b = batch(seed=i)
+            update(*(b.get(k) for k in _LOSS_KEYS))
+        if short_way:
+            assert stepper.short_steps == 3
+        results[short_way] = torch.cat([p.detach().flatten() for p in ap + cp])
+    torch.testing.assert_close(results[True], results[False], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("max_norm", [1.0, 1e9])  # clipping active, and not
+def test_clip_grad_norms_is_bit_identical_to_clip_grad_norm(max_norm):
+    from valve_torchrl.agents.ddpg import clip_grad_norms_
+
+    def groups():
+        g = torch.Generator().manual_seed(4)
+        a = [torch.nn.Parameter(torch.zeros(3, 3)), torch.nn.Parameter(torch.zeros(3)),
+             torch.nn.Parameter(torch.zeros(1), requires_grad=False)]  # no gradient, skipped
+        c = [torch.nn.Parameter(torch.zeros(50, 3)), torch.nn.Parameter(torch.zeros(50))]
+        for p in a[:2] + c:
+            p.grad = 3.0 * torch.randn(p.shape, generator=g)
+        return a, c
+
+    a_ref, c_ref = groups()
+    torch.nn.utils.clip_grad_norm_(a_ref, max_norm, foreach=True)
+    torch.nn.utils.clip_grad_norm_(c_ref, max_norm, foreach=True)
+    a, c = groups()
+    clip_grad_norms_([a, c], max_norm)
+    for p, q in zip(a_ref[:2] + c_ref, a[:2] + c, strict=True):
+        torch.testing.assert_close(p.grad, q.grad, rtol=0, atol=0)
+    assert a[2].grad is None
+    if max_norm == 1.0:  # it did clip, each group to its own norm
+        for group in (a[:2], c):
+            total = torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in group]))
+            assert abs(float(total) - 1.0) < 1e-5

@@ -31,7 +31,14 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from valve_torchrl.agents.ddpg import make_actor, make_critic, make_exploration, make_loss
+from valve_torchrl.agents.ddpg import (
+    FusedAdamStep,
+    clip_grad_norms_,
+    make_actor,
+    make_critic,
+    make_exploration,
+    make_loss,
+)
 from valve_torchrl.agents.export import export_policy, exported_module
 from valve_torchrl.config import GradeConfig, TrainConfig, ValveConfig
 from valve_torchrl.controllers.policy import PolicyController
@@ -163,8 +170,13 @@ def _validation(actor, cfg: TrainConfig, stage: StageSpec, valve: ValveConfig, a
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
 
 
-def _make_update(loss, optim, target_updater, actor_params, critic_params, grad_clip: float, compile: bool):
-    """One DDPG update on a sampled batch: loss, backward, clipping, Adam, soft target update."""
+def _make_update(loss, optim, target_updater, actor_params, critic_params, grad_clip: float, compile: bool,
+                 cpp_wrapper: bool = True):
+    """One DDPG update on a sampled batch: loss, backward, clipping, Adam, soft target update.
+
+    ``optim`` is anything with ``step()`` and ``zero_grad(set_to_none)``: training passes
+    ``FusedAdamStep`` over its ``Adam``. ``cpp_wrapper=False`` is for the benchmark's lever table.
+    """
 
     def forward(obs, act, nobs, rew, done, term):
         td = TensorDict({"observation": obs, "action": act, ("next", "observation"): nobs,
@@ -174,16 +186,17 @@ def _make_update(loss, optim, target_updater, actor_params, critic_params, grad_
         return out["loss_actor"] + out["loss_value"], out["loss_actor"].detach(), out["loss_value"].detach()
 
     # Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
-    # whole stage, and its default guards cost as much as the compiled forward itself.
-    fwd = (torch.compile(forward, dynamic=False, options={"guard_filter_fn": torch.compiler.keep_tensor_guards_unsafe})
-           if compile else forward)
+    # whole stage, and its default guards cost as much as the compiled forward itself. The C++
+    # wrapper calls the graph's kernels from C++ instead of Python: about 20 % more updates/s
+    # for twice the compile time (once per process), with the same kernels and the same numbers.
+    options = {"guard_filter_fn": torch.compiler.keep_tensor_guards_unsafe, "cpp_wrapper": cpp_wrapper}
+    fwd = torch.compile(forward, dynamic=False, options=options) if compile else forward
 
     def update(*tensors: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One update on a batch given as the tensors of ``_LOSS_KEYS``, in that order."""
         total, la, lv = fwd(*tensors)
         total.backward()
-        torch.nn.utils.clip_grad_norm_(actor_params, grad_clip, foreach=True)
-        torch.nn.utils.clip_grad_norm_(critic_params, grad_clip, foreach=True)
+        clip_grad_norms_([actor_params, critic_params], grad_clip)  # = clip_grad_norm_ per network
         optim.step()
         optim.zero_grad(set_to_none=True)
         target_updater.step()
@@ -303,7 +316,8 @@ def train_stage(
     # Create the loggers
     writer = MetricsWriter(out_dir / "metrics.csv", METRICS_COLUMNS, keep_rows=counters["episodes"])
     logger = make_logger(cfg.logger, out_dir, f"{stage.name}_s{cfg.seed}")
-    update = _make_update(loss, optim, target_updater, actor_params, critic_params, agent.grad_clip, agent.compile)
+    update = _make_update(loss, FusedAdamStep(optim), target_updater, actor_params, critic_params,
+                          agent.grad_clip, agent.compile)
 
     def checkpoint() -> None:
         save_checkpoint(ckpt_path, {
