@@ -8,11 +8,16 @@ In one run, on the same replay contents:
 - the levers, added one at a time: fused Adam (one optimiser, two groups), the fused soft update
   (one ``_foreach_lerp_``), sampling by direct index into the storage, ``torch.compile`` of the
   loss forward and backward (guards on tensors only), one storage index per block of updates,
-  Inductor's C++ wrapper, and ``FusedAdamStep`` (Adam's fused kernel without ``Adam.step``'s
-  Python bookkeeping);
-- ``project``: ``training.stage._make_update`` as training uses it;
+  Inductor's C++ wrapper, and ``FusedAdamStep`` with ``clip_grad_norms_`` (Adam's fused kernel
+  and the gradient clipping without their per-call Python bookkeeping). Since then the project
+  clips with ``clip_grad_norms_`` in every variant that goes through ``_make_update``;
+- ``project``: ``training.stage._make_update`` as training uses it, at the machine's 2 threads
+  and at training's default of 1 (these tiny networks lose more to thread hand-offs than they
+  gain), with ``plain_torchrl`` at 1 thread too, so that each figure has its reference;
+- the variants are built first and then timed in turn within each repeat (medians of 7), so that
+  a drifting load on a shared machine hits them alike;
 - ``training``: frames/s and updates/s of ``train_stage`` on grade I.1 at UTD 1 and at the default
-  UTD, compile included (warm: the compile cost is reported separately).
+  UTD, at the config's torch threads (1), compile warm.
 
 Target (SPEC section 6): >= 1000 updates/s on 2 cores; references on this machine class:
 Stable-Baselines3 DDPG about 450/s, a plain TorchRL DDPGLoss loop about 375/s.
@@ -129,6 +134,20 @@ class _TwoAdam:
             o.zero_grad(set_to_none=set_to_none)
 
 
+def _at_threads(step, threads: int):
+    """The same update with torch at ``threads`` threads, restored afterwards."""
+
+    def run():
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            step()
+        finally:
+            torch.set_num_threads(before)
+
+    return run
+
+
 def _rates(steps: dict, n: int = N_UPDATES, repeats: int = REPEATS) -> dict:
     """Updates/s of each variant, ``n`` updates per timed call, the variants interleaved."""
     times = interleaved_times({name: (lambda s=s: [s() for _ in range(n)]) for name, s in steps.items()}, repeats)
@@ -144,11 +163,16 @@ def _training(utd: float, episodes: int = 100) -> dict:
     cfg.train.validate_every = 10_000
     grade = GradeConfig(name="I_1", L=0.1, friction=0.1, episodes=episodes)
     spec = StageSpec("bench", grade, episodes, L=0.1, f_s=0.84, f_d=0.3524)
-    with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        res = train_stage(cfg, spec, d)
-        wall = time.perf_counter() - t0
-    return {"utd": utd, "episodes": res.episodes, "frames": res.frames, "updates": res.updates, "wall_s": wall,
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads or threads)  # as run_training sets it: 1 by default
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            res = train_stage(cfg, spec, d)
+            wall = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(threads)
+    return {"utd": utd, "threads": cfg.threads, "episodes": res.episodes, "frames": res.frames, "updates": res.updates, "wall_s": wall,
             "frames_per_s": res.frames / wall, "updates_per_s": res.updates / wall}
 
 
@@ -175,25 +199,35 @@ def main() -> dict:
         steps[name] = _lever_loop(rb, **kw)
         steps[name]()  # the first call compiles
         first_call[name] = time.perf_counter() - t0
+    # Training runs at the config's torch threads (1: README, Performance); the levers above run
+    # at the machine's 2. Both ends again at 1 thread, so that the headline has its reference.
+    threads = TrainConfig().threads
+    steps[f"plain_torchrl, {threads} thread"] = _at_threads(steps["plain_torchrl"], threads)
+    steps[f"project, {threads} thread"] = _at_threads(steps["+ FusedAdamStep (project)"], threads)
     results = _rates(steps)
     for name, t in first_call.items():
         results[name]["first_call_s"] = t
     _training(1.0, episodes=50)  # warm the compile caches
     results["training_utd_1"] = _training(1.0)
     results["training_utd_default"] = _training(TrainConfig().agent.utd)
-    best = results["+ FusedAdamStep (project)"]["updates_per_s"]
-    ref = results["plain_torchrl"]["updates_per_s"]
-    results["target_updates_per_s"] = 1000.0
-    results["speedup_vs_plain"] = best / ref
     print(f"{'variant':32s} {'updates/s':>10s} {'ms/update':>10s}")
-    for name in ("plain_torchrl", *(n for n, _ in levers)):
+    for name in steps:
         r = results[name]
         print(f"{name:32s} {r['updates_per_s']:10.0f} {r['ms_per_update']:10.3f}")
-    print(f"project vs plain TorchRL: {best / ref:.2f}x; target >= 1000/s: {verdict(best, 1000, True)}")
+    headline = {}
+    for label, project, plain in (("as training runs it", f"project, {threads} thread", f"plain_torchrl, {threads} thread"),
+                                  (f"at {torch.get_num_threads()} threads", "+ FusedAdamStep (project)", "plain_torchrl")):
+        best, ref = results[project]["updates_per_s"], results[plain]["updates_per_s"]
+        headline[label] = {"variant": project, "updates_per_s": best, "plain_torchrl_updates_per_s": ref,
+                           "speedup_vs_plain": best / ref, "meets_target": best >= 1000.0}
+        print(f"project {label}: {best:.0f}/s, {best / ref:.2f}x plain TorchRL at the same threads; "
+              f"target >= 1000/s: {verdict(best, 1000, True)}")
+    results["target_updates_per_s"] = 1000.0
+    results["headline"] = headline
     for k in ("training_utd_1", "training_utd_default"):
         r = results[k]
-        print(f"{k}: utd {r['utd']}, {r['frames_per_s']:.0f} frames/s, {r['updates_per_s']:.0f} updates/s "
-              f"({r['episodes']} episodes in {r['wall_s']:.1f} s)")
+        print(f"{k}: utd {r['utd']}, {r['threads']} thread(s), {r['frames_per_s']:.0f} frames/s, "
+              f"{r['updates_per_s']:.0f} updates/s ({r['episodes']} episodes in {r['wall_s']:.1f} s)")
     write_results("train_throughput", results)
     return results
 

@@ -39,7 +39,8 @@ train:
 seed: 0
 resume: false
 init_from: null
-threads: null          # torch threads; null: all cores, or cores // n_jobs in a multirun job
+threads: 1             # torch threads: 1 is fastest for these small networks and env batches (README,
+                       # Performance); null: all the cores the run or multirun job gets
 
 hydra:
   run:

@@ -294,7 +294,7 @@ class TrainConfig:
     seed: int = 0
     resume: bool = False
     init_from: str | None = None  # warm start from another stage's checkpoint.pt
-    threads: int | None = None  # torch intra-op threads (1 per job in a parallel multirun)
+    threads: int | None = 1  # torch intra-op threads; None: the cores the run or job gets (train.job_threads)
 
 
 CONTROLLER_SCHEMAS = {

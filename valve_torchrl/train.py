@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 
 def job_threads(hydra_cfg) -> int | None:
-    """Torch threads for a job of a multirun: the cores it gets, or None (all) for a single run.
+    """Torch threads for ``threads=null``: a multirun job's share of cores, or None (all) for a single run.
 
     joblib runs ``n_jobs`` jobs side by side on this machine: ``cores // n_jobs`` each (OpenMP
     processes that share cores spin-wait against each other, 10x slower). Cluster launchers

@@ -81,7 +81,7 @@ def run_training(cfg: DictConfig, out_dir: str | Path, on_round=None, on_start=N
     typed: TrainConfig = OmegaConf.to_object(cfg)
     validate_train(typed)
     stages = plan_stages(typed)
-    if typed.threads:  # parallel jobs on few cores: one thread each, or OpenMP threads spin-wait
+    if typed.threads:  # 1 by default: the small networks lose more to thread hand-offs than they gain
         torch.set_num_threads(typed.threads)
     single = typed.curriculum.stages is None
     if not typed.resume:
