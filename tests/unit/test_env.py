@@ -491,8 +491,10 @@ def test_env_never_touches_the_global_rng():
 
 
 # ----------------------------------------------------------------------------- bad input
-def test_nan_action_is_a_clear_error_naming_action():
-    env = ValveEnv(batch_size=[3], seed=0)
+@pytest.mark.parametrize("input_noise", [False, True])  # the engine's whole-period path, and its chunks
+def test_nan_action_is_a_clear_error_naming_action(input_noise):
+    noise = Disturbances(plant_input=HeldGaussian(sigma=1.0)) if input_noise else None
+    env = ValveEnv(batch_size=[3], seed=0, disturbances=noise)
     td = env.reset()
     env.step(td.set("action", torch.zeros(3, 1)))
     before = [t.clone() for t in (env.engine.z, env.engine.x, env.engine.c, env.engine.hist, env.t_step)]

@@ -470,25 +470,30 @@ class _PeriodMaps:
     """
 
     def __init__(self, proc: DiscreteLTI, pre: DiscreteLTI | None, K: int):
-        self.process = self._block(proc.Phi, proc.C, None, K)
-        self.prefilter = None if pre is None else self._block(pre.Phi, None, pre.Gamma0 + pre.Gamma1, K)
+        self.process = self._process_map(proc.Phi, proc.C, K)
+        self.prefilter = None if pre is None else self._prefilter_map(pre.Phi, pre.Gamma0 + pre.Gamma1, K)
 
     @staticmethod
-    def _block(Phi: torch.Tensor, C: torch.Tensor | None, Gamma: torch.Tensor | None, K: int) -> torch.Tensor:
-        """``C is not None``: the process map above; else the pre-filter map with input ``Gamma``."""
-        n = Phi.shape[0]
-        powers = [torch.eye(n, dtype=Phi.dtype, device=Phi.device)]
+    def _powers(Phi: torch.Tensor, K: int) -> list[torch.Tensor]:
+        powers = [torch.eye(Phi.shape[0], dtype=Phi.dtype, device=Phi.device)]
         for _ in range(K):
-            powers.append(Phi @ powers[-1])  # Phi^j
-        if C is None:  # c[n+K] = Phi^K c[n] + sum_j Phi^{K-1-j} Gamma e[j]
-            rows = [powers[K].T] + [(powers[K - 1 - j] @ Gamma)[None, :] for j in range(K)]
-            return torch.cat(rows, 0)
+            powers.append(Phi @ powers[-1])
+        return powers  # Phi^0 .. Phi^K
+
+    @classmethod
+    def _process_map(cls, Phi: torch.Tensor, C: torch.Tensor, K: int) -> torch.Tensor:
+        n, P = Phi.shape[0], cls._powers(Phi, K)
         M = torch.zeros(n + K * n, K - 1 + n, dtype=Phi.dtype, device=Phi.device)
         for j in range(1, K):  # y[n+j] = C Phi^j z[n] + sum_{i<j} C Phi^{j-1-i} v_i
-            M[:n, j - 1] = C @ powers[j]
+            M[:n, j - 1] = C @ P[j]
             for i in range(j):
-                M[n + i * n : n + (i + 1) * n, j - 1] = C @ powers[j - 1 - i]
-        M[:n, K - 1 :] = powers[K].T  # z[n+K] = Phi^K z[n] + sum_i Phi^{K-1-i} v_i
+                M[n + i * n : n + (i + 1) * n, j - 1] = C @ P[j - 1 - i]
+        M[:n, K - 1 :] = P[K].T  # z[n+K] = Phi^K z[n] + sum_i Phi^{K-1-i} v_i
         for i in range(K):
-            M[n + i * n : n + (i + 1) * n, K - 1 :] = powers[K - 1 - i].T
+            M[n + i * n : n + (i + 1) * n, K - 1 :] = P[K - 1 - i].T
         return M
+
+    @classmethod
+    def _prefilter_map(cls, Phi: torch.Tensor, Gamma: torch.Tensor, K: int) -> torch.Tensor:
+        P = cls._powers(Phi, K)  # c[n+K] = Phi^K c[n] + sum_j Phi^{K-1-j} Gamma e[j]
+        return torch.cat([P[K].T] + [(P[K - 1 - j] @ Gamma)[None, :] for j in range(K)], 0)
