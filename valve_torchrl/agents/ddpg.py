@@ -218,9 +218,7 @@ class FusedAdamStep:
             self.optim.zero_grad(set_to_none=set_to_none)
             return
         for _, active, idle, *_ in self._groups:  # what Adam.zero_grad(set_to_none=True) does
-            for p in active:
-                p.grad = None
-            for p in idle:
+            for p in (*active, *idle):
                 p.grad = None
 
 
