@@ -196,8 +196,12 @@ class LoopEngine:
             self.pre_powers = ScanPowers(pre.Phi, self.max_chunk)
         else:
             self.pre_Gamma = None
-        use_periods = whole_periods and not controller.sequential and 1 < self.every <= self.MAX_PERIOD
-        self._period = _PeriodMaps(proc, pre if self.pre_Gamma is not None else None, self.every) if use_periods else None
+        use_periods = (whole_periods and not controller.sequential
+                       and 1 < self.every <= min(self.MAX_PERIOD, self.max_chunk))  # the maps need Phi^every
+        self._period = None
+        if use_periods:
+            pre_maps = (self.pre_powers.powers, self.pre_Gamma) if self.pre_Gamma is not None else None
+            self._period = _PeriodMaps(self.proc_powers.powers, proc.C, pre_maps, self.every)
         B = plant.batch
         self.n = 0  # global step: sample instants are where n % every == 0
         self.z = torch.zeros(B, proc.order, dtype=self.dtype, device=self.device)
@@ -466,24 +470,17 @@ class _PeriodMaps:
     - ``prefilter`` ``(n_c + K, n_c)`` maps ``[c[n], e[n .. n+K-1]]`` to ``c[n+K]`` for a pre-filter
       ``c[j+1] = Phi_c c[j] + Gamma_c e[j]``.
 
-    Both are built once, in float64, from repeated products of ``Phi`` (as ``ScanPowers`` is).
+    Both are built once, from the powers ``Phi^0 .. Phi^K`` that ``ScanPowers`` already holds.
     """
 
-    def __init__(self, proc: DiscreteLTI, pre: DiscreteLTI | None, K: int):
-        self.process = self._process_map(proc.Phi, proc.C, K)
-        self.prefilter = None if pre is None else self._prefilter_map(pre.Phi, pre.Gamma0 + pre.Gamma1, K)
+    def __init__(self, P: torch.Tensor, C: torch.Tensor, pre: tuple[torch.Tensor, torch.Tensor] | None, K: int):
+        self.process = self._process_map(P, C, K)
+        self.prefilter = None if pre is None else self._prefilter_map(*pre, K)
 
     @staticmethod
-    def _powers(Phi: torch.Tensor, K: int) -> list[torch.Tensor]:
-        powers = [torch.eye(Phi.shape[0], dtype=Phi.dtype, device=Phi.device)]
-        for _ in range(K):
-            powers.append(Phi @ powers[-1])
-        return powers  # Phi^0 .. Phi^K
-
-    @classmethod
-    def _process_map(cls, Phi: torch.Tensor, C: torch.Tensor, K: int) -> torch.Tensor:
-        n, P = Phi.shape[0], cls._powers(Phi, K)
-        M = torch.zeros(n + K * n, K - 1 + n, dtype=Phi.dtype, device=Phi.device)
+    def _process_map(P: torch.Tensor, C: torch.Tensor, K: int) -> torch.Tensor:
+        n = P.shape[-1]
+        M = torch.zeros(n + K * n, K - 1 + n, dtype=P.dtype, device=P.device)
         for j in range(1, K):  # y[n+j] = C Phi^j z[n] + sum_{i<j} C Phi^{j-1-i} v_i
             M[:n, j - 1] = C @ P[j]
             for i in range(j):
@@ -493,7 +490,7 @@ class _PeriodMaps:
             M[n + i * n : n + (i + 1) * n, K - 1 :] = P[K - 1 - i].T
         return M
 
-    @classmethod
-    def _prefilter_map(cls, Phi: torch.Tensor, Gamma: torch.Tensor, K: int) -> torch.Tensor:
-        P = cls._powers(Phi, K)  # c[n+K] = Phi^K c[n] + sum_j Phi^{K-1-j} Gamma e[j]
+    @staticmethod
+    def _prefilter_map(P: torch.Tensor, Gamma: torch.Tensor, K: int) -> torch.Tensor:
+        # c[n+K] = Phi^K c[n] + sum_j Phi^{K-1-j} Gamma e[j]
         return torch.cat([P[K].T] + [(P[K - 1 - j] @ Gamma)[None, :] for j in range(K)], 0)
