@@ -25,6 +25,7 @@ Stable-Baselines3 DDPG about 450/s, a plain TorchRL DDPGLoss loop about 375/s.
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import time
 
@@ -134,16 +135,23 @@ class _TwoAdam:
             o.zero_grad(set_to_none=set_to_none)
 
 
+@contextlib.contextmanager
+def _torch_threads(threads: int):
+    """Torch at ``threads`` threads inside the block, restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def _at_threads(step, threads: int):
-    """The same update with torch at ``threads`` threads, restored afterwards."""
+    """The same update with torch at ``threads`` threads."""
 
     def run():
-        before = torch.get_num_threads()
-        torch.set_num_threads(threads)
-        try:
+        with _torch_threads(threads):
             step()
-        finally:
-            torch.set_num_threads(before)
 
     return run
 
@@ -163,15 +171,11 @@ def _training(utd: float, episodes: int = 100) -> dict:
     cfg.train.validate_every = 10_000
     grade = GradeConfig(name="I_1", L=0.1, friction=0.1, episodes=episodes)
     spec = StageSpec("bench", grade, episodes, L=0.1, f_s=0.84, f_d=0.3524)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads or threads)  # as run_training sets it: 1 by default
-    try:
-        with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            res = train_stage(cfg, spec, d)
-            wall = time.perf_counter() - t0
-    finally:
-        torch.set_num_threads(threads)
+    # At the config's threads, as run_training sets them (1 by default).
+    with _torch_threads(cfg.threads or torch.get_num_threads()), tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        res = train_stage(cfg, spec, d)
+        wall = time.perf_counter() - t0
     return {"utd": utd, "threads": cfg.threads, "episodes": res.episodes, "frames": res.frames, "updates": res.updates, "wall_s": wall,
             "frames_per_s": res.frames / wall, "updates_per_s": res.updates / wall}
 

@@ -417,7 +417,7 @@ class LoopEngine:
             rec.y_true[:, offset : offset + K] = y_true
             rec.u[:, offset : offset + K] = u[:, None]
             rec.x[:, offset : offset + K] = x_new[:, None]
-        self._fill_history(K, x_new)
+        self._push_history(K, x_new, x_new)
         self.z = out[:, K - 1 :]
         self.u, self.x = u, x_new
         self.n += K
@@ -431,18 +431,6 @@ class LoopEngine:
         if self.every == 1 or self.n % self.every == 0:
             return self.controller.output(C_now, r_seen, y_meas)
         return self.u[:, None].expand_as(r_seen)
-
-    def _fill_history(self, n_acc: int, x: torch.Tensor) -> None:
-        """Record the same position ``x`` for ``n_acc`` committed steps."""
-        D = self.hist_len
-        if n_acc >= D:  # only the last D positions survive
-            self.hist[:] = x[:, None]
-        else:
-            first = min(n_acc, D - self.ptr)
-            self.hist[:, self.ptr : self.ptr + first] = x[:, None]
-            if n_acc > first:
-                self.hist[:, : n_acc - first] = x[:, None]
-        self.ptr = (self.ptr + n_acc) % D
 
     def _push_history(self, n_acc: int, x_stuck: torch.Tensor, x_new: torch.Tensor) -> None:
         """Record ``x`` for the committed steps: ``x_stuck`` for all but the last, then ``x_new``."""
