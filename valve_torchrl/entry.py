@@ -31,7 +31,7 @@ from valve_torchrl.config import ConfigError, ReportConfig, StabilityConfig, Tra
 from valve_torchrl.controllers import controller_config
 from valve_torchrl.evaluation import EvaluationCase, EvaluationPlan
 from valve_torchrl.frontier_evaluation import FrontierPlan
-from valve_torchrl.training.plan import TrainPlan
+from valve_torchrl.training.plan import AgentRun, TrainPlan, agent_points
 
 __all__ = ["evaluation_plan", "frontier_plan", "load_option", "report_config", "stability_config", "to_typed",
            "train_plan"]
@@ -52,7 +52,34 @@ def load_option(group: str, name: str, key: str) -> DictConfig:
 
 # ----------------------------------------------------------------------------------- train
 def train_plan(cfg: DictConfig) -> TrainPlan:
-    """The typed run and, for a curriculum, each stage's typed config (see the module doc)."""
+    """The typed run and, for a curriculum, each stage's typed config (see the module doc).
+
+    With ``train.agents`` > 1 or ``train.axes``, ``agents`` holds each agent's plan: the plan of
+    its separate run, whose config is the run's with the agent's ``seed`` and axis values,
+    ``train.agents=1`` and no axes (``training.plan.agent_points``).
+    """
+    points = agent_points(cfg.train.agents, OmegaConf.to_container(cfg.train.axes), cfg.seed)
+    if len(points) == 1 and not cfg.train.axes:
+        return _train_plan(cfg)
+    runs = [_agent_run(cfg, i, point) for i, point in enumerate(points)]
+    if len(runs) == 1:  # one point of an axis: a plain run with its values
+        return runs[0].plan
+    plan = _train_plan(cfg)
+    plan.agents = runs
+    return plan
+
+
+def _agent_run(cfg: DictConfig, index: int, point: dict) -> AgentRun:
+    agent_cfg = copy.deepcopy(cfg)
+    for key, value in point.items():
+        OmegaConf.update(agent_cfg, key, value, merge=False)
+    agent_cfg.train.agents = 1
+    agent_cfg.train.axes = {}
+    name = f"{index}_" + "+".join(f"{key}:{value!r}" for key, value in sorted(point.items()))
+    return AgentRun(index=index, name=name, values=dict(point), plan=_train_plan(agent_cfg))
+
+
+def _train_plan(cfg: DictConfig) -> TrainPlan:
     typed: TrainConfig = OmegaConf.to_object(cfg)
     stages = cfg.curriculum.stages
     if stages is None:

@@ -12,14 +12,16 @@ whose outputs named ``agent.loss_names`` sum to the objective. The recipe
   an ``Agent`` with its loss (``TD3Loss``, ``SACLoss``), its ``loss_names``, its parameter groups
   (each clipped on its own) and the actor to export;
 - another actor head (the author-code reading's linear head): ``agents.ddpg.ACTOR_HEADS``;
-- N agents in one process: an ``Agent`` whose modules hold stacked parameters behind the same
-  face (``policy``, ``loss``, ``param_groups``, ``state_dict``).
+- N agents in one process (``agents.stacking``): N agents of one algorithm, each built here from
+  its own seed, whose ``networks`` are stacked and whose ``loss_factory`` builds the algorithm's
+  loss once over the stacked networks. An algorithm needs nothing more to be batched.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -32,7 +34,7 @@ from valve_torchrl.agents.fast_path import FusedAdamStep, clip_grad_norms_
 from valve_torchrl.config import AgentConfig, ExplorationConfig
 from valve_torchrl.registry import Registry
 
-__all__ = ["ALGORITHMS", "DDPG_KEYS", "Agent", "make_agent", "make_update", "update_fn"]
+__all__ = ["ALGORITHMS", "DDPG_KEYS", "Agent", "compiled", "make_agent", "make_update", "update_fn"]
 
 #: The batch entries ``DDPGLoss`` reads, in the order the update takes them.
 DDPG_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
@@ -53,6 +55,12 @@ class Agent:
     in_keys: tuple  # the batch entries the loss reads, in the update's argument order
     loss_names: tuple[str, ...]  # the loss outputs summed into the objective
     fast_path: bool = True  # the update's private-API fast paths (agents.fast_path)
+    #: The modules the loss was built from, by role (``actor``, ``critic``, ...): they share
+    #: their parameters with ``loss``. ``agents.stacking`` stacks them over agents.
+    networks: dict[str, nn.Module] = field(default_factory=dict)
+    #: ``loss_factory(networks, reduction) -> (loss, target_updater)``: this agent's loss over
+    #: other networks of the same roles (the stacked ones), with its hyperparameters.
+    loss_factory: Callable[..., tuple[nn.Module, object]] | None = None
 
     def state_dict(self) -> dict:
         """The checkpoint's ``loss`` (networks and targets), ``optim`` and ``exploration`` entries."""
@@ -78,7 +86,8 @@ def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_
     """The paper's DDPG: actor, two-path critic, ``DDPGLoss``, OU noise, one Adam for both."""
     actor = make_actor(action_spec, agent.actor.hidden, agent.actor.activation, head=agent.actor.head)
     critic = make_critic(agent.critic.state_cells, agent.critic.action_cells)
-    loss, target_updater = make_loss(actor, critic, agent.gamma, agent.tau, fast_path=fast_path)
+    loss_factory = partial(_ddpg_loss, gamma=agent.gamma, tau=agent.tau, fast_path=fast_path)
+    loss, target_updater = loss_factory({"actor": actor, "critic": critic})
     policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
                                      exploration.decay, theta=exploration.theta, dt=agent.dt)
     # One fused Adam, a group per network (the paper's two learning rates)
@@ -88,7 +97,13 @@ def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_
                               {"params": critic_params, "lr": agent.lr_critic}], fused=True)
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
                  param_groups=[actor_params, critic_params], in_keys=DDPG_KEYS,
-                 loss_names=("loss_actor", "loss_value"), fast_path=fast_path)
+                 loss_names=("loss_actor", "loss_value"), fast_path=fast_path,
+                 networks={"actor": actor, "critic": critic}, loss_factory=loss_factory)
+
+
+def _ddpg_loss(networks: dict[str, nn.Module], reduction: str = "mean", *, gamma: float, tau: float,
+               fast_path: bool):
+    return make_loss(networks["actor"], networks["critic"], gamma, tau, fast_path=fast_path, reduction=reduction)
 
 
 def make_agent(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool = True) -> Agent:
@@ -129,14 +144,7 @@ def update_fn(loss_module, loss_names, keys, optim, target_updater, groups, grad
             total = total + term
         return (total, *(term.detach() for term in losses), *((td.get("td_error"),) if td_error else ()))
 
-    # Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
-    # whole stage, and its default guards cost as much as the compiled forward itself. The C++
-    # wrapper calls the graph's kernels from C++ instead of Python: about 20 % more updates/s
-    # for twice the compile time (once per process), with the same kernels and the same numbers.
-    options = {"cpp_wrapper": cpp_wrapper}
-    if tensor_guards:
-        options["guard_filter_fn"] = torch.compiler.keep_tensor_guards_unsafe
-    fwd = torch.compile(forward, dynamic=False, options=options) if compile else forward
+    fwd = compiled(forward, compile, tensor_guards=tensor_guards, cpp_wrapper=cpp_wrapper)
 
     def clip() -> None:
         if fused_clip:
@@ -156,3 +164,19 @@ def update_fn(loss_module, loss_names, keys, optim, target_updater, groups, grad
 
     update.stepper = optim  # FusedAdamStep or the Adam itself (tests read its short_steps)
     return update
+
+
+def compiled(forward: Callable, compile: bool, *, tensor_guards: bool, cpp_wrapper: bool = True) -> Callable:
+    """``forward`` under ``torch.compile`` as the update compiles it (``forward`` itself if not ``compile``).
+
+    Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
+    whole stage, and its default guards cost as much as the compiled forward itself. The C++
+    wrapper calls the graph's kernels from C++ instead of Python: about 20 % more updates/s
+    for twice the compile time (once per process), with the same kernels and the same numbers.
+    """
+    if not compile:
+        return forward
+    options = {"cpp_wrapper": cpp_wrapper}
+    if tensor_guards:
+        options["guard_filter_fn"] = torch.compiler.keep_tensor_guards_unsafe
+    return torch.compile(forward, dynamic=False, options=options)

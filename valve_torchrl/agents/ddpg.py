@@ -115,12 +115,14 @@ def make_critic(state_cells: list[int], action_cells: int, obs_dim: int = 3, act
                          in_keys=["observation", "action"])
 
 
-def make_loss(actor, critic, gamma: float, tau: float, fast_path: bool = True) -> tuple[DDPGLoss, SoftUpdate]:
+def make_loss(actor, critic, gamma: float, tau: float, fast_path: bool = True,
+              reduction: str = "mean") -> tuple[DDPGLoss, SoftUpdate]:
     """``DDPGLoss`` (target actor and critic, TD(0) at ``gamma``) and its soft target update.
 
     ``fast_path``: ``FusedSoftUpdate`` (one fused lerp), else TorchRL's own ``SoftUpdate``.
+    ``reduction``: the loss's (``none``: per-sample losses, which N stacked agents reduce per agent).
     """
-    loss = DDPGLoss(actor, critic, loss_function="l2", delay_actor=True, delay_value=True)
+    loss = DDPGLoss(actor, critic, loss_function="l2", delay_actor=True, delay_value=True, reduction=reduction)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     return loss, (FusedSoftUpdate if fast_path else SoftUpdate)(loss, tau=tau)
 

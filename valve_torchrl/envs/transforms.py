@@ -56,15 +56,21 @@ def make_env(
     agent_dt: float,
     disturbances: Disturbances | None = None,
     seed: int | None = None,
+    base_cls: type[ValveEnv] = ValveEnv,
+    **base_kwargs,
 ) -> TransformedEnv:
-    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values)."""
-    base = ValveEnv(
+    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values).
+
+    ``base_cls`` and ``base_kwargs``: another ``ValveEnv`` class and its own arguments
+    (``envs.agents_env.AgentsValveEnv`` for N agents' envs in one batch).
+    """
+    base = base_cls(
         batch_size=(env_cfg.num_envs,),
         L=L, f_s=f_s, f_d=f_d, k=k, T=T, plant_kind=plant_kind,
         sim_dt=sim_dt, agent_dt=agent_dt, episode_steps=env_cfg.episode_steps,
         reward_cfg=reward_cfg, disturbances=disturbances,
         reference_base=env_cfg.reference_base, reference_high=env_cfg.reference_high,
-        device=env_cfg.device, seed=seed,
+        device=env_cfg.device, seed=seed, **base_kwargs,
     )
     transforms = [
         observation_norm(env_cfg.obs_loc, env_cfg.obs_scale),

@@ -203,10 +203,7 @@ class ValveEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys() and self._drawn_all:
             mask = tensordict.get("_reset").reshape(B).to(self.device)
         n_new = B if mask is None else int(mask.sum())
-        kw = dict(base=self.reference_base, high=self.reference_high, device=self.device)
-        ref = random_levels(self.rng, n_new, **kw)
-        y0 = random_levels(self.rng, n_new, **kw)
-        drawn = self.disturbances.draw(self.rng, n_new, self._noise_len, self.sim_dt, device=self.device)
+        ref, y0, drawn = self._draw_episodes(n_new, mask)
         if mask is None:  # the first reset is always a full one: every env needs its draws
             self.reference, self.t_step = ref, torch.zeros_like(self.t_step)
             self._drawn = drawn
@@ -222,6 +219,18 @@ class ValveEnv(EnvBase):
         self._reference_f32 = self.reference[:, None].to(torch.float32)  # constant over an episode
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
         return self._observe(*self._seen(), done=false, terminated=false.clone(), truncated=false.clone())
+
+    def _draw_episodes(self, n: int, mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """The reset's random draws for the ``n`` envs being reset (those of ``mask``; all if None).
+
+        ``(reference, y0, disturbance tables)``, in the order they are drawn from ``self.rng``. A
+        subclass may draw them elsewhere (``envs.agents_env``: one generator per agent's envs).
+        """
+        kw = dict(base=self.reference_base, high=self.reference_high, device=self.device)
+        ref = random_levels(self.rng, n, **kw)
+        y0 = random_levels(self.rng, n, **kw)
+        drawn = self.disturbances.draw(self.rng, n, self._noise_len, self.sim_dt, device=self.device)
+        return ref, y0, drawn
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.batch_size[0])

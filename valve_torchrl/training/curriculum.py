@@ -38,11 +38,12 @@ from valve_torchrl.envs.rewards import REWARDS
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
-from valve_torchrl.training.stage import STAGE_FILES, StageSpec, train_stage
+from valve_torchrl.training.stage import STAGE_FILES, StageResult, StageSpec, train_stage
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TrainPlan", "check_options", "plan_stages", "run_training"]
+__all__ = ["TrainPlan", "check_options", "finish_run", "new_summary", "plan_stages", "run_training",
+           "stage_dir_of", "stage_summary"]
 
 
 def check_options(cfg: TrainConfig) -> None:
@@ -95,6 +96,10 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
 
     ``on_round`` and ``on_start`` are passed to every ``train_stage`` (instrumentation, tests).
     """
+    if plan.agents:  # N agents in one process, each laid out as its own run
+        from valve_torchrl.training.agents import run_agents
+
+        return run_agents(plan, out_dir, on_round=on_round, on_start=on_start)
     out_dir = Path(out_dir)
     typed = plan.cfg
     stages = plan_stages(plan)
@@ -104,24 +109,42 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
     if not typed.resume:
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json"))
     t0 = time.perf_counter()
-    summary: dict[str, Any] = {"curriculum": typed.curriculum.name, "seed": typed.seed, "threads": typed.threads,
-                               "stages": []}
+    summary = new_summary(typed)
     prev_ckpt = Path(typed.init_from) if typed.init_from else None
     for i, stage in enumerate(stages):
-        stage_dir = out_dir if single else out_dir / "stages" / stage.name
+        stage_dir = stage_dir_of(out_dir, stage, single)
         res = train_stage(
             stage, stage_dir, init_from=prev_ckpt, carry_replay=typed.curriculum.carry_replay and i > 0,
             resume=typed.resume, on_round=on_round, on_start=on_start, config_dict=plan.resolved,
         )
-        summary["stages"].append({"stage": stage.name, "grade": stage.grade.name, "L": stage.L, "fS": stage.f_s,
-                                  "fD": stage.f_d, "episodes": res.episodes, "budget": stage.episodes,
-                                  "frames": res.frames, "updates": res.updates, "wall_s": res.wall_s,
-                                  "promoted": res.promoted, "reason": res.reason,
-                                  "final_return": _final_return(res.returns, stage.promote_window),
-                                  "validation": res.validation})
+        summary["stages"].append(stage_summary(stage, res))
         prev_ckpt = stage_dir / "checkpoint.pt"
-    if not single:
-        shutil.copyfile(prev_ckpt.parent / "policy.pt", out_dir / "policy.pt")
+    return finish_run(out_dir, typed, stages, summary, t0)
+
+
+def new_summary(typed: TrainConfig) -> dict[str, Any]:
+    """The start of ``training.json``: the run's curriculum, seed and threads, no stages yet."""
+    return {"curriculum": typed.curriculum.name, "seed": typed.seed, "threads": typed.threads, "stages": []}
+
+
+def stage_dir_of(out_dir: Path, stage: StageSpec, single: bool) -> Path:
+    """Where a stage writes: the run directory for one stage, ``stages/NN_<grade>/`` in a curriculum."""
+    return out_dir if single else out_dir / "stages" / stage.name
+
+
+def stage_summary(stage: StageSpec, res: StageResult) -> dict[str, Any]:
+    """A stage's entry of ``training.json``."""
+    return {"stage": stage.name, "grade": stage.grade.name, "L": stage.L, "fS": stage.f_s, "fD": stage.f_d,
+            "episodes": res.episodes, "budget": stage.episodes, "frames": res.frames, "updates": res.updates,
+            "wall_s": res.wall_s, "promoted": res.promoted, "reason": res.reason,
+            "final_return": _final_return(res.returns, stage.promote_window), "validation": res.validation}
+
+
+def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summary: dict[str, Any],
+               t0: float) -> dict[str, Any]:
+    """A curriculum's final ``policy.pt`` and learning curves, then ``training.json``; the summary."""
+    if typed.curriculum.stages is not None:
+        shutil.copyfile(out_dir / "stages" / stages[-1].name / "policy.pt", out_dir / "policy.pt")
         from valve_torchrl.reporting.figures import plot_learning_curves
 
         plot_learning_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],

@@ -428,10 +428,12 @@ def _closing(collector: Collector, logger, bar):
 
 
 def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: TrainingState,
-                signature: dict, config_dict: dict | None) -> None:
+                signature: dict, config_dict: dict | None, *, agent_state: dict | None = None,
+                rng: dict | None = None) -> None:
+    """``agent_state`` and ``rng``: given by stacked agents (``training.agents``), else read here."""
     save_checkpoint(path, {
-        **agent.state_dict(), "replay": dump_replay(rb),
-        "rng": {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
+        **(agent_state if agent_state is not None else agent.state_dict()), "replay": dump_replay(rb),
+        "rng": rng if rng is not None else {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
         "counters": state.state_dict(), "signature": signature, "config": config_dict or {},
         "stage": {"name": stage.name, "grade": stage.grade.name, "episodes": stage.episodes},
     })

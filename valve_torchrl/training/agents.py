@@ -1,0 +1,427 @@
+"""N agents trained in one process (``train.agents=N``, ``train.axes``), laid out as N separate runs.
+
+``run_agents`` trains every agent of a :class:`~valve_torchrl.training.plan.TrainPlan` with
+``agents`` together, stage by stage; ``train_agents_stage`` is ``training.stage.train_stage``'s
+recipe for N agents:
+
+- **one env**: an ``AgentsValveEnv`` of ``N x env.num_envs`` envs; agent ``i`` owns envs
+  ``[i E, (i + 1) E)``, drawn from its own generator, seeded as its separate run seeds its env;
+- **N agents**, each built by ``make_agent`` right after ``torch.manual_seed`` of its own seed,
+  as its separate run builds it (so its networks start the same), then stacked
+  (``agents.stacking``): one compiled update for all N, per-agent Adam, clipping and targets;
+- **per-agent RNG streams**: what a separate run draws from the global RNG after building its
+  agent (exploration noise, replay indices) agent ``i`` draws from a ``torch.Generator`` that
+  starts from that same state, in the same order;
+- **per-agent replay**: one ``TensorDictReplayBuffer`` per agent (its own ``LazyTensorStorage``,
+  its sampler drawing from the agent's stream), one block of indices per agent per batch;
+- **per-agent counts**: each agent stores its own valid frames and does ``utd x frames`` updates
+  after each batch; in a block of updates an agent with none left is masked (no step at all);
+- **per-agent promotion and stop**: an agent whose stage ends (its budget, or its promotion
+  rule) sits out the rest of the stage; the stack moves to the next stage when every agent has
+  finished this one. A resumed agent whose checkpoint is a round ahead of the others (a kill
+  between two agents' checkpoints) sits out until they catch up, its streams kept as they were.
+
+So agent ``i`` of an N-agent run is its separate run, seed ``seed + i``, bit for bit, with
+``train.agents_matmul=per_agent`` (the default; tested for N = 4 against separate runs);
+``batched`` trades that for speed (``agents.stacking``).
+
+Layout (each agent's directory is what its separate run writes, so the report, the sweep and
+seeds aggregates, the stability app and a single-agent ``resume=true`` read it unchanged)::
+
+    <run dir>/agents.json                     every agent: its directory, seed, axis values
+    <run dir>/<i>_<overrides>/                e.g. 0_seed:0, 7_reward.scale:10.0+seed:2
+        training.json  policy.pt  [learning_curves.png]  .hydra/  (written by the train app)
+        checkpoint.pt  metrics.csv  stage.json  logs/      (one stage)
+        stages/NN_<grade>/{checkpoint.pt, policy.pt, metrics.csv, stage.json, logs/}   (curriculum)
+
+``agents.json`` holds no ``seed`` of its own and there is no ``training.json`` at the top: a
+seeds study finds the N runs, not N + 1.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import statistics
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torchrl.data import RandomSampler
+
+from valve_torchrl.agents.builder import make_agent
+from valve_torchrl.agents.export import export_policy
+from valve_torchrl.agents.fast_path import fast_path_enabled
+from valve_torchrl.agents.stacking import (
+    MATMULS,
+    AgentsPolicy,
+    AgentStack,
+    make_agents_update,
+    stack_agents,
+    standalone_copy,
+)
+from valve_torchrl.config import ConfigError, TrainConfig
+from valve_torchrl.envs.agents_env import make_agents_env
+from valve_torchrl.io import atomic_write_json, guard_fresh
+from valve_torchrl.simulation import make_disturbances
+from valve_torchrl.training.curriculum import (
+    finish_run,
+    new_summary,
+    plan_stages,
+    stage_dir_of,
+    stage_summary,
+)
+from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
+from valve_torchrl.training.plan import TrainPlan
+from valve_torchrl.training.replay import make_replay_buffer, prioritized
+from valve_torchrl.training.stage import (
+    STAGE_FILES,
+    StageResult,
+    StageSpec,
+    _already_finished,
+    _checkpoint,
+    _checkpoints_to_restore,
+    _log_round,
+    _progress,
+    _restore,
+    _result,
+    _rounds,
+    _RoundTracker,
+    _validate_and_conclude,
+    _write_stage_json,
+    make_collector,
+    metrics_columns,
+    network_signature,
+)
+from valve_torchrl.training.state import TrainingState
+
+log = logging.getLogger(__name__)
+
+__all__ = ["AGENTS_FILE", "RUN_FILES", "run_agents", "train_agents_stage"]
+
+AGENTS_FILE = "agents.json"
+#: What a run directory of several agents holds at its top (besides the agents' directories).
+RUN_FILES = (AGENTS_FILE,)
+
+
+# ---------------------------------------------------------------------------- the run
+def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | None = None,
+               on_start: Callable | None = None,
+               on_agent_dir: Callable[[int, Path], None] | None = None) -> dict[str, Any]:
+    """Train the agents of ``plan`` together into ``out_dir`` (see the module doc); the summary.
+
+    Parameters
+    ----------
+    on_round : callable, optional
+        Called after each round with the list of every agent's counters (tests interrupt runs).
+    on_start : callable, optional
+        Called with the ``AgentStack`` of each stage, before any collection.
+    on_agent_dir : callable, optional
+        ``(index, directory)`` of each agent once its directory may be written (the train app
+        writes each agent's ``.hydra/`` provenance there).
+
+    Returns
+    -------
+    dict
+        ``agents`` (each agent's ``training.json`` content), ``objective`` (the median of the
+        agents' validation IAEs, what a hyperparameter search minimises) and ``wall_s``.
+    """
+    out_dir = Path(out_dir)
+    runs = plan.agents
+    stages = [plan_stages(run.plan) for run in runs]
+    typed = runs[0].plan.cfg
+    check_stackable(plan)
+    if typed.threads:
+        torch.set_num_threads(typed.threads)
+    dirs = [out_dir / run.name for run in runs]
+    if not typed.resume:
+        guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json", *RUN_FILES))
+        for d in dirs:
+            guard_fresh(d, (*STAGE_FILES, "stages", "training.json"))
+    for run, d in zip(runs, dirs, strict=True):
+        d.mkdir(parents=True, exist_ok=True)
+        if on_agent_dir is not None:
+            on_agent_dir(run.index, d)
+    t0 = time.perf_counter()
+    single = typed.curriculum.stages is None
+    summaries = [new_summary(run.plan.cfg) for run in runs]
+    prev: list[Path | None] = [Path(typed.init_from) if typed.init_from else None] * len(runs)
+    for k in range(len(stages[0])):
+        stage_k = [s[k] for s in stages]
+        dirs_k = [stage_dir_of(d, st, single) for d, st in zip(dirs, stage_k, strict=True)]
+        results = train_agents_stage(
+            stage_k, dirs_k, init_from=prev, carry_replay=typed.curriculum.carry_replay and k > 0,
+            resume=typed.resume, matmul=plan.cfg.train.agents_matmul, on_round=on_round, on_start=on_start,
+            config_dicts=[run.plan.resolved for run in runs])
+        for summary, st, res in zip(summaries, stage_k, results, strict=True):
+            summary["stages"].append(stage_summary(st, res))
+        prev = [d / "checkpoint.pt" for d in dirs_k]
+    done = [finish_run(d, run.plan.cfg, s, summary, t0)
+            for d, run, s, summary in zip(dirs, runs, stages, summaries, strict=True)]
+    wall = time.perf_counter() - t0
+    atomic_write_json(out_dir / AGENTS_FILE, {
+        "agents": [{"index": run.index, "dir": run.name, **run.values,
+                    "objective": d["objective"]["value"], "final_return": d["final_return"]}
+                   for run, d in zip(runs, done, strict=True)],
+        "n_agents": len(runs), "agents_matmul": plan.cfg.train.agents_matmul, "curriculum": typed.curriculum.name,
+        "axes": {key: list(values) for key, values in plan.cfg.train.axes.items()}, "wall_s": wall,
+    })
+    objectives = [d["objective"]["value"] for d in done]
+    return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
+
+
+def check_stackable(plan: TrainPlan) -> None:
+    """Refuse what the stack does not do (``ConfigError`` naming the key)."""
+    cfg = plan.cfg
+    if cfg.train.agents_matmul not in MATMULS:
+        raise ConfigError(f"train.agents_matmul must be one of {list(MATMULS)}, got {cfg.train.agents_matmul!r}")
+    if cfg.agent.warmup_frames:
+        raise ConfigError(f"agent.warmup_frames must be 0 with several agents, got {cfg.agent.warmup_frames}: the "
+                          "collector's random warm-up actions draw from one global stream, not one per agent")
+    if "reward.scale" in cfg.train.axes and cfg.reward.clip is not None:
+        raise ConfigError("train.axes: reward.scale has no effect under reward.clip (the clip replaces the scaling)")
+
+
+def _median(values: Sequence[float]) -> float:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return statistics.median(finite) if finite else math.nan
+
+
+# -------------------------------------------------------------------------- the stage
+def train_agents_stage(
+    stages: Sequence[StageSpec],
+    out_dirs: Sequence[Path],
+    *,
+    init_from: Sequence[Path | None],
+    carry_replay: bool = False,
+    resume: bool = False,
+    matmul: str = "per_agent",
+    on_round: Callable | None = None,
+    on_start: Callable | None = None,
+    config_dicts: Sequence[dict] | None = None,
+) -> list[StageResult]:
+    """Train one stage of N agents, agent ``i`` into ``out_dirs[i]`` (see the module doc).
+
+    ``stages[i]`` is agent ``i``'s stage (its config: its seed, its axis values); the stages
+    agree in everything else. Arguments as ``train_stage``'s, one per agent.
+    """
+    n, cfg = len(stages), stages[0].cfg
+    cfgs = [st.cfg for st in stages]
+    out_dirs = [Path(d) for d in out_dirs]
+    restore = [_checkpoints_to_restore(d, resume, w) for d, w in zip(out_dirs, init_from, strict=True)]
+    for d in out_dirs:
+        d.mkdir(parents=True, exist_ok=True)
+    seeds = [c.seed * 1000 + st.seed_offset for c, st in zip(cfgs, stages, strict=True)]
+    device = torch.device(cfg.env.device)
+
+    # Create the env, and each agent from its own seed with its stream, as its separate run does
+    env = make_agents_env(cfg.env, [c.reward for c in cfgs], seeds=seeds, plant_kind=cfg.plant.kind, k=cfg.plant.k,
+                          T=cfg.plant.T, L=cfg.plant.L, f_s=cfg.valve.fS, f_d=cfg.valve.fD, sim_dt=cfg.sim.dt,
+                          agent_dt=cfg.agent.dt, disturbances=make_disturbances(cfg.noise))
+    action_spec = env.action_spec_unbatched
+    fast = fast_path_enabled(cfg.agent.fast_path)
+    agents, streams = [], []
+    for c, seed in zip(cfgs, seeds, strict=True):
+        torch.manual_seed(seed)  # networks, noise and replay draws, as in the separate run
+        agents.append(make_agent(c.agent, c.exploration, action_spec, fast_path=fast))
+        streams.append(_stream(seed, device))
+    rbs = [make_replay_buffer(c.agent.buffer_size, c.agent.sampler) for c in cfgs]
+    for rb, stream in zip(rbs, streams, strict=True):
+        rb.set_rng(stream)
+    states = [TrainingState() for _ in range(n)]
+
+    # Restore each agent (its checkpoint, or a warm start), then stack them
+    signatures = [network_signature(c, action_spec) for c in cfgs]
+    for i, (resumed, warm) in enumerate(restore):
+        _restore(resumed or warm, signatures[i], agents[i], rbs[i], states[i], resumed=resumed is not None,
+                 carry_replay=carry_replay, where=out_dirs[i] / "checkpoint.pt" if resumed else init_from[i])
+    finished = [s.done for s in states]
+    if all(finished):
+        return [_already_finished(st, s, a, action_spec, d)
+                for st, s, a, d in zip(stages, states, agents, out_dirs, strict=True)]
+    if any(prioritized(rb) for rb in rbs):
+        raise ConfigError("agent.sampler: a prioritized sampler is not supported with several agents yet")
+    if device.type != "cpu":
+        for agent in agents:
+            for module in (agent.loss, agent.actor, agent.noise, *agent.networks.values()):
+                module.to(device)
+    stack = stack_agents(agents, matmul)
+    if len({c.agent.gamma for c in cfgs}) > 1:
+        stack.set_value_estimator("gamma", [c.agent.gamma for c in cfgs])
+    if on_start is not None:
+        on_start(stack)
+
+    # Create the collector, the loggers and the update
+    E = cfg.env.num_envs
+    policy = AgentsPolicy([a.policy for a in agents], streams, E)
+    live = [i for i in range(n) if not finished[i]]
+    round_now = min(states[i].rounds for i in live)
+    collector = make_collector(env, policy, cfg.agent.collect_steps, cfg.env.episode_steps,
+                               rounds_left=max(_rounds(stages[i].episodes, E) - round_now for i in live),
+                               warmup_frames=0)
+    env_rngs = env.base_env.generators
+    for i, (resumed, _) in enumerate(restore):
+        if resumed is not None:  # after the collector's own first reset, as in the separate run
+            streams[i].set_state(resumed["rng"]["torch"])
+            env_rngs[i].set_state(resumed["rng"]["env"])
+    writers = [MetricsWriter(d / "metrics.csv", metrics_columns(a.loss_names), keep_rows=s.episodes)
+               for d, a, s in zip(out_dirs, agents, states, strict=True)]
+    loggers = [make_logger(c.logger, d, f"{st.name}_s{c.seed}") if not finished[i] else None
+               for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
+    bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
+                    f"{stages[0].name} x{n}")
+    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile)
+
+    # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
+    t0 = [time.perf_counter() - s.wall_s for s in states]
+    last_ckpt = [s.episodes for s in states]
+    trackers = [_RoundTracker(E, float(c.env.obs_loc[1]), float(c.env.obs_scale[1])) for c in cfgs]
+    try:
+        batches = iter(collector)
+        while not all(s.done for s in states):
+            active = [not s.done and s.rounds == round_now for s in states]
+            kept = {i: (streams[i].get_state(), env_rngs[i].get_state())
+                    for i in range(n) if not active[i] and not states[i].done}
+            for i, (tracker, st, s) in enumerate(zip(trackers, stages, states, strict=True)):
+                tracker.start(min(E, st.episodes - s.episodes) if active[i] else 0)
+            collector.reset()  # every round starts from a reset (training.stage)
+            losses = _collect_round(batches, collector, trackers, rbs, stack, update, cfg, states, active)
+            new_rows = []
+            for i in (i for i in range(n) if active[i]):
+                rows = _log_round(trackers[i], losses[i], time.perf_counter() - t0[i], stages[i], agents[i],
+                                  states[i], writers[i], loggers[i], None)
+                _validate_and_conclude(stages[i], agents[i], action_spec, states[i], len(rows), loggers[i])
+                if states[i].done or states[i].episodes - last_ckpt[i] >= cfgs[i].train.checkpoint_every:
+                    _checkpoint(out_dirs[i] / "checkpoint.pt", stages[i], agents[i], rbs[i], None, states[i],
+                                signatures[i], config_dicts[i] if config_dicts else None,
+                                agent_state=stack.state_dict(i),
+                                rng={"torch": streams[i].get_state(), "env": env_rngs[i].get_state()})
+                    last_ckpt[i] = states[i].episodes
+                new_rows += rows
+            for i, (stream_state, env_state) in kept.items():  # sat this round out: as if it had not run
+                streams[i].set_state(stream_state)
+                env_rngs[i].set_state(env_state)
+            round_now += 1
+            if bar is not None and new_rows:
+                bar.update(len(new_rows) // max(1, sum(active)))
+                bar.set_postfix(ret=f"{sum(r['return'] for r in new_rows) / len(new_rows):.0f}", agents=sum(active))
+            if on_round is not None:
+                on_round([s.state_dict() for s in states])
+    finally:
+        collector.shutdown()
+        for logger in loggers:
+            if logger is not None:
+                close_logger(logger)
+        if bar is not None:
+            bar.close()
+
+    # Export each agent's policy and stage summary
+    results = []
+    for i in range(n):
+        if finished[i]:
+            results.append(_already_finished(stages[i], states[i], agents[i], action_spec, out_dirs[i]))
+            continue
+        _export(agents[i], cfgs[i], action_spec, out_dirs[i] / "policy.pt")
+        _write_stage_json(out_dirs[i], stages[i], states[i])
+        results.append(_result(out_dirs[i], states[i]))
+    return results
+
+
+def _stream(seed: int, device: torch.device) -> torch.Generator:
+    """The agent's stream: what its separate run's global RNG holds now (after building its agent)."""
+    g = torch.Generator(device=device)
+    if device.type == "cpu":
+        g.set_state(torch.get_rng_state())
+    else:  # networks are built on the CPU: the device's global generator is as manual_seed left it
+        g.manual_seed(seed)
+    return g
+
+
+# --------------------------------------------------------------------- a round's batches
+def _collect_round(batches: Iterator, collector, trackers: list[_RoundTracker], rbs: list, stack: AgentStack, update,
+                   cfg: TrainConfig, states: list[TrainingState], active: list[bool]) -> list[dict[str, float]]:
+    """One round's batches: each agent stores its valid frames and does its updates; its mean losses."""
+    a, n, E = cfg.agent, stack.n_agents, cfg.env.num_envs
+    names = stack.loss_names
+    sums = torch.zeros(len(names), n)  # each agent's running sums, as a separate run's start at 0.0
+    n_updates = [0] * n
+    for _ in range(cfg.env.episode_steps // a.collect_steps):
+        batch = next(batches, None)
+        if batch is None:
+            raise RuntimeError("the collector ran out of frames before the stage's budget")
+        n_up = []
+        for i in range(n):
+            part = batch[i * E:(i + 1) * E]
+            valid = trackers[i].add(part)
+            frames = 0
+            if active[i]:  # an agent sitting the round out stores nothing
+                stored = part[valid].select(*stack.in_keys)
+                rbs[i].extend(stored)
+                frames = stored.numel()
+            states[i].frames += frames
+            n_up.append(int(round(a.utd * frames)) if len(rbs[i]) >= a.batch_size else 0)
+            stack.agents[i].noise.step(frames)
+        for losses, mask in agents_replay_updates(rbs, update, n_up, a.batch_size, stack.in_keys,
+                                                  blocks=stack.fast_path):
+            stacked = torch.stack(losses).to(sums.device)  # (names, N)
+            sums = torch.where(mask.to(sums.device), sums + stacked, sums)
+        for i in range(n):
+            states[i].updates += n_up[i]
+            n_updates[i] += n_up[i]
+        collector.update_policy_weights_()
+    out = []
+    for i in range(n):
+        if n_updates[i]:
+            out.append({name: float(sums[j, i]) / n_updates[i] for j, name in enumerate(names)})
+        else:
+            out.append(dict.fromkeys(names, math.nan))
+    return out
+
+
+def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_size: int, keys: tuple, *,
+                          blocks: bool = True) -> Iterator[tuple[tuple[torch.Tensor, ...], torch.Tensor]]:
+    """Run each agent's ``n_updates[i]`` updates on batches its own buffer draws, all agents at once.
+
+    Yields, per stacked update, the per-agent losses and the ``(N,)`` mask of the agents that took
+    it (update ``k`` holds the agents with more than ``k`` updates; the others get a zero batch and
+    no step). With ``blocks`` and every buffer on TorchRL's ``RandomSampler``, each agent draws its
+    updates' indices as one block (``training.replay``), else one ``rb.sample`` per update.
+    """
+    n_max = max(n_updates, default=0)
+    if n_max == 0:
+        return
+    n = len(rbs)
+    counts = torch.tensor(n_updates)
+    if blocks and all(type(rb.sampler) is RandomSampler for rb in rbs):
+        drawn = {i: rbs[i].sample(n_updates[i] * batch_size) for i in range(n) if n_updates[i]}
+        tensors = []
+        for key in keys:
+            like = next(iter(drawn.values())).get(key)
+            out = torch.zeros(n_max, n, batch_size, *like.shape[1:], dtype=like.dtype, device=like.device)
+            for i, block in drawn.items():
+                out[:n_updates[i], i] = block.get(key).reshape(n_updates[i], batch_size, *like.shape[1:])
+            tensors.append(out)
+        for k in range(n_max):
+            mask = (counts > k).to(tensors[0].device)
+            yield update(mask, *(t[k] for t in tensors)), mask
+        return
+    for k in range(n_max):
+        batches = {i: rbs[i].sample(batch_size) for i in range(n) if n_updates[i] > k}
+        like = next(iter(batches.values()))
+        tensors = []
+        for key in keys:
+            ref = like.get(key)
+            out = torch.zeros(n, batch_size, *ref.shape[1:], dtype=ref.dtype, device=ref.device)
+            for i, b in batches.items():
+                out[i] = b.get(key)
+            tensors.append(out)
+        mask = (counts > k).to(tensors[0].device)
+        yield update(mask, *tensors), mask
+
+
+def _export(agent, cfg: TrainConfig, action_spec, path: Path) -> Path:
+    """The agent's ``policy.pt``, from a standalone copy of its actor (a view would save every agent's)."""
+    return export_policy(standalone_copy(agent.actor), cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt,
+                         path)
