@@ -90,9 +90,10 @@ def results_on_disk(app: str, cfg: DictConfig, out_dir: str | Path) -> list[str]
     """
     out_dir = Path(out_dir)
     if app == "train":
+        from valve_torchrl.training.plan import AGENTS_FILE
         from valve_torchrl.training.stage import STAGE_FILES
 
-        names: list[str] = [*STAGE_FILES, "stages", "training.json"]
+        names: list[str] = [*STAGE_FILES, "stages", "training.json", AGENTS_FILE]
     elif app == "evaluate":
         from valve_torchrl.evaluation import RESULT_FILES
 

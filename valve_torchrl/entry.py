@@ -33,7 +33,7 @@ from valve_torchrl.evaluation import EvaluationCase, EvaluationPlan
 from valve_torchrl.frontier_evaluation import FrontierPlan
 from valve_torchrl.training.plan import AgentRun, TrainPlan, agent_points
 
-__all__ = ["evaluation_plan", "frontier_plan", "load_option", "report_config", "stability_config", "to_typed",
+__all__ = ["agent_config", "evaluation_plan", "frontier_plan", "load_option", "report_config", "stability_config", "to_typed",
            "train_plan"]
 
 
@@ -69,12 +69,19 @@ def train_plan(cfg: DictConfig) -> TrainPlan:
     return plan
 
 
-def _agent_run(cfg: DictConfig, index: int, point: dict) -> AgentRun:
+def agent_config(cfg: DictConfig, values: dict) -> DictConfig:
+    """The config of one agent's separate run: ``cfg`` with its ``values``, one agent, no axes."""
     agent_cfg = copy.deepcopy(cfg)
-    for key, value in point.items():
-        OmegaConf.update(agent_cfg, key, value, merge=False)
-    agent_cfg.train.agents = 1
-    agent_cfg.train.axes = {}
+    with open_dict(agent_cfg):
+        for key, value in values.items():
+            OmegaConf.update(agent_cfg, key, value, merge=False)
+        agent_cfg.train.agents = 1
+        agent_cfg.train.axes = {}
+    return agent_cfg
+
+
+def _agent_run(cfg: DictConfig, index: int, point: dict) -> AgentRun:
+    agent_cfg = agent_config(cfg, point)
     name = f"{index}_" + "+".join(f"{key}:{value!r}" for key, value in sorted(point.items()))
     return AgentRun(index=index, name=name, values=dict(point), plan=_train_plan(agent_cfg))
 

@@ -16,15 +16,17 @@ from __future__ import annotations
 
 import logging
 import os
+from functools import partial
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from valve_torchrl.config import CONF_DIR
-from valve_torchrl.entry import train_plan
+from valve_torchrl.entry import agent_config, train_plan
+from valve_torchrl.io import atomic_write_text
 from valve_torchrl.training.curriculum import run_training
 
 log = logging.getLogger(__name__)
@@ -57,8 +59,43 @@ def main(cfg: DictConfig) -> float:
     if cfg.threads is None:
         with open_dict(cfg):
             cfg.threads = job_threads(hc)
-    summary = run_training(train_plan(cfg), out_dir)  # a failed multirun job's error.txt: apps.RunGuard
+    plan = train_plan(cfg)
+    if plan.agents:  # N agents in one process, each agent's directory a run with its own .hydra/
+        from valve_torchrl.training.agents import run_agents
+
+        summary = run_agents(plan, out_dir, on_agent_dir=partial(write_agent_provenance, cfg, plan))
+    else:
+        summary = run_training(plan, out_dir)  # a failed multirun job's error.txt: apps.RunGuard
     return summary["objective"]["value"]
+
+
+def write_agent_provenance(cfg: DictConfig, plan, index: int, agent_dir: Path) -> None:
+    """An agent's ``.hydra/``, as its separate run (one job of a multirun over its keys) would have it.
+
+    ``config.yaml`` is its separate run's config (``entry.agent_config``), ``overrides.yaml`` the
+    run's overrides with the agent's own ``seed`` and axis values in place of ``train.agents`` and
+    ``train.axes``, and ``hydra.yaml`` the run's with ``job.num`` the agent's index: so a sweep
+    aggregate reads the run directory as the multirun it stands for. On ``resume`` over results,
+    the provenance already there is kept (as ``apps.RunGuard`` keeps the run's).
+    """
+    run = plan.agents[index]
+    where = agent_dir / ".hydra"
+    if cfg.resume and (where / "config.yaml").exists():
+        return
+    own = {"train.agents", *run.values}
+    task = [o for o in HydraConfig.get().overrides.task
+            if (key := o.partition("=")[0].lstrip("+~")) not in own and not key.startswith("train.axes")]
+    task += run.overrides
+    hydra_cfg = OmegaConf.create(OmegaConf.to_container(HydraConfig.instance().cfg))  # a writable copy
+    with open_dict(hydra_cfg):
+        hydra_cfg.hydra.job.num = run.index
+        hydra_cfg.hydra.job.override_dirname = run.name.partition("_")[2]
+        hydra_cfg.hydra.overrides.task = task
+        hydra_cfg.hydra.runtime.output_dir = str(agent_dir)
+    texts = {"config.yaml": OmegaConf.to_yaml(agent_config(cfg, run.values)),
+             "hydra.yaml": OmegaConf.to_yaml(hydra_cfg), "overrides.yaml": OmegaConf.to_yaml(task)}
+    for name, text in texts.items():
+        atomic_write_text(where / name, text)
 
 
 if __name__ == "__main__":

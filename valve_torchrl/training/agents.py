@@ -74,7 +74,7 @@ from valve_torchrl.training.curriculum import (
     stage_summary,
 )
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
-from valve_torchrl.training.plan import TrainPlan
+from valve_torchrl.training.plan import AGENTS_FILE, TrainPlan
 from valve_torchrl.training.replay import make_replay_buffer, prioritized
 from valve_torchrl.training.stage import (
     STAGE_FILES,
@@ -101,7 +101,6 @@ log = logging.getLogger(__name__)
 
 __all__ = ["AGENTS_FILE", "RUN_FILES", "run_agents", "train_agents_stage"]
 
-AGENTS_FILE = "agents.json"
 #: What a run directory of several agents holds at its top (besides the agents' directories).
 RUN_FILES = (AGENTS_FILE,)
 
@@ -140,6 +139,12 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json", *RUN_FILES))
         for d in dirs:
             guard_fresh(d, (*STAGE_FILES, "stages", "training.json"))
+    listing = {"n_agents": len(runs), "agents_matmul": plan.cfg.train.agents_matmul,
+               "curriculum": typed.curriculum.name,
+               "axes": {key: list(values) for key, values in plan.cfg.train.axes.items()},
+               "agents": [{"index": run.index, "dir": run.name, **run.values} for run in runs]}
+    if not (out_dir / AGENTS_FILE).exists():  # first: a re-run finds it, and refuses or resumes
+        atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": False})
     for run, d in zip(runs, dirs, strict=True):
         d.mkdir(parents=True, exist_ok=True)
         if on_agent_dir is not None:
@@ -161,13 +166,9 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     done = [finish_run(d, run.plan.cfg, s, summary, t0)
             for d, run, s, summary in zip(dirs, runs, stages, summaries, strict=True)]
     wall = time.perf_counter() - t0
-    atomic_write_json(out_dir / AGENTS_FILE, {
-        "agents": [{"index": run.index, "dir": run.name, **run.values,
-                    "objective": d["objective"]["value"], "final_return": d["final_return"]}
-                   for run, d in zip(runs, done, strict=True)],
-        "n_agents": len(runs), "agents_matmul": plan.cfg.train.agents_matmul, "curriculum": typed.curriculum.name,
-        "axes": {key: list(values) for key, values in plan.cfg.train.axes.items()}, "wall_s": wall,
-    })
+    for entry, d in zip(listing["agents"], done, strict=True):
+        entry.update(objective=d["objective"]["value"], final_return=d["final_return"])
+    atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": True, "wall_s": wall})
     objectives = [d["objective"]["value"] for d in done]
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 

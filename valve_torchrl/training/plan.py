@@ -10,7 +10,10 @@ from dataclasses import dataclass, field
 
 from valve_torchrl.config import TrainConfig
 
-__all__ = ["AgentRun", "TrainPlan"]
+__all__ = ["AGENTS_FILE", "BATCHABLE", "AgentRun", "TrainPlan", "agent_points"]
+
+#: The top file of a run of several agents (``training.agents``): which agents, where.
+AGENTS_FILE = "agents.json"
 
 
 @dataclass
