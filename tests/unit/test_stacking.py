@@ -14,7 +14,13 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 
 from valve_torchrl.agents.builder import DDPG_KEYS, make_agent, make_update
-from valve_torchrl.agents.stacking import AgentLinear, AgentsPolicy, drawing_from, make_agents_update, stack_agents
+from valve_torchrl.agents.stacking import (
+    AgentLinear,
+    AgentsPolicy,
+    drawing_from,
+    make_agents_update,
+    stack_agents,
+)
 from valve_torchrl.config import AgentConfig, ConfigError, ExplorationConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.plan import agent_points
@@ -186,6 +192,8 @@ def test_agent_points_seeds_and_axes():
     (2, {"agent.actor.hidden": [[3], [5]]}, "agent.actor.hidden"),
     (2, {"reward.scale": [1.0, 2.0], "agent.gamma": [0.9]}, "same number"),
     (2, {"reward.scale": []}, "same number"),
+    (2, {"reward.scale": ["high", "low"]}, "train.axes.reward.scale"),
+    (2, {"reward.scale": 10.0}, "train.axes.reward.scale"),
 ])
 def test_agent_points_refuses_a_bad_request_naming_the_key(agents, axes, match):
     with pytest.raises(ConfigError, match=match):

@@ -301,9 +301,11 @@ class TrainLoopConfig:
     # N agents in one process (training.agents): seeds seed .. seed + agents - 1, each laid out
     # as its own run; with axes, every value of the axis over those seeds (values x agents).
     agents: int = 1
-    # Batchable axes: key -> one value per point, e.g. {reward.scale: [0.1, 1, 10]}; every list
-    # the same length (zipped). Keys: training.agents.BATCHABLE.
-    axes: dict[str, list[float]] = field(default_factory=dict)
+    # Batchable axes: key -> one value per point, e.g. ++train.axes={reward.scale:[0.1,1,10]} (the
+    # ++: Hydra adds keys to this dict only so); every list the same length (zipped), of numbers
+    # (Any: OmegaConf's List[float] refuses ints; training.plan.agent_points checks them).
+    # Keys: training.plan.BATCHABLE.
+    axes: dict[str, Any] = field(default_factory=dict)
     # How stacked agents multiply: per_agent (each agent's own matrix product, bit-identical to
     # its separate run) | batched (one batched product per layer: faster, rounds differently).
     agents_matmul: str = "per_agent"

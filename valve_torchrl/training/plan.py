@@ -99,6 +99,11 @@ def agent_points(agents: int, axes: dict[str, list[float]], seed: int) -> list[d
     if unknown:
         raise ConfigError(f"train.axes: {unknown} cannot vary over the agents of one run; batchable keys are "
                           f"{sorted(BATCHABLE)} (axes that change shapes or the env are Hydra multirun jobs: -m)")
+    for key, values in axes.items():
+        if not isinstance(values, list | tuple) or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+            raise ConfigError(f"train.axes.{key} must be a list of numbers, got {values!r}")
+    axes = {key: [float(v) for v in values] for key, values in axes.items()}
     lengths = {key: len(values) for key, values in axes.items()}
     if any(n == 0 for n in lengths.values()) or len(set(lengths.values())) > 1:
         raise ConfigError(f"train.axes: every key needs the same number (>= 1) of values, got {lengths}")

@@ -1,0 +1,165 @@
+"""``train.agents=N``: N agents in one process, each bit for bit the separate run of its seed.
+
+The reference is the separate run itself (``run_training`` with ``train.agents=1`` at that seed,
+or at that axis value): its ``metrics.csv`` rows (but the wall clock) and every tensor of its
+checkpoints must come out of the batched run unchanged.
+"""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from valve_torchrl.config import ConfigError
+from valve_torchrl.reporting.results import find_jobs, find_training_runs
+from valve_torchrl.training.checkpoint import load_checkpoint
+from valve_torchrl.training.curriculum import run_training
+
+TINY = ["grade=I_1", "train.episodes=10", "env.num_envs=5", "agent.compile=false", "train.progress=false",
+        "logger=none", "train.validate_every=5", "train.checkpoint_every=5"]
+REPO = Path(__file__).resolve().parents[2]
+
+
+class Interrupt(Exception):
+    pass
+
+
+def rows(path):
+    with Path(path).open(newline="") as fh:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+
+def flat(obj, prefix=""):
+    """Every leaf of a checkpoint, by path (but the wall clock and the run's composed config)."""
+    if isinstance(obj, dict):
+        return {k: v for key, value in obj.items() if key not in ("config", "wall_s")
+                for k, v in flat(value, f"{prefix}/{key}").items()}
+    if isinstance(obj, list | tuple):
+        return {k: v for j, value in enumerate(obj) for k, v in flat(value, f"{prefix}/{j}").items()}
+    return {prefix: obj}
+
+
+def assert_same_run(batched: Path, separate: Path):
+    assert rows(batched / "metrics.csv") == rows(separate / "metrics.csv")
+    a, b = flat(load_checkpoint(batched / "checkpoint.pt")), flat(load_checkpoint(separate / "checkpoint.pt"))
+    assert set(a) == set(b)
+    for key, value in a.items():
+        if isinstance(value, torch.Tensor):
+            assert value.shape == b[key].shape and torch.equal(value, b[key]), key
+        else:
+            assert value == b[key], key
+
+
+def test_four_agents_are_their_four_separate_runs(app_cfg, tmp_path):
+    summary = run_training(app_cfg("train", [*TINY, "train.agents=4", "seed=3"]), tmp_path / "batched")
+    listing = json.loads((tmp_path / "batched" / "agents.json").read_text())
+    assert listing["finished"] and [a["seed"] for a in listing["agents"]] == [3, 4, 5, 6]
+    assert not (tmp_path / "batched" / "training.json").exists()  # a seeds study finds 4 runs, not 5
+    for i, seed in enumerate((3, 4, 5, 6)):
+        run_training(app_cfg("train", [*TINY, f"seed={seed}"]), tmp_path / f"single{seed}")
+        agent_dir = tmp_path / "batched" / f"{i}_seed:{seed}"
+        assert_same_run(agent_dir, tmp_path / f"single{seed}")
+        doc = json.loads((agent_dir / "training.json").read_text())
+        assert doc["seed"] == seed and summary["agents"][i]["seed"] == seed
+        # The exported policy holds this agent's actor alone, as its separate run's does
+        assert (agent_dir / "policy.pt").stat().st_size == (tmp_path / f"single{seed}" / "policy.pt").stat().st_size
+    assert [r.seed for r in find_training_runs(tmp_path / "batched")] == [3, 4, 5, 6]
+
+
+def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):
+    run_training(app_cfg("train", [*TINY, "++train.axes={reward.scale:[1,30]}"]), tmp_path / "batched")  # ints: floats
+    run_training(app_cfg("train", [*TINY, "reward.scale=30.0"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_reward.scale:30.0+seed:0", tmp_path / "single")
+    a, b = (rows(tmp_path / "batched" / d / "metrics.csv") for d in ("0_reward.scale:1.0+seed:0",
+                                                                     "1_reward.scale:30.0+seed:0"))
+    assert a[0]["return"] != b[0]["return"]  # the scale entered the computation
+
+
+def test_a_killed_run_resumes_every_agent_to_the_uninterrupted_result(app_cfg, tmp_path):
+    over = [*TINY, "train.agents=2"]
+    run_training(app_cfg("train", over), tmp_path / "whole")
+
+    def kill(counters):
+        if all(c["episodes"] == 5 for c in counters):  # every agent's checkpoint at 5 episodes is written
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
+    assert not json.loads((tmp_path / "killed" / "agents.json").read_text())["finished"]
+    with pytest.raises(FileExistsError, match="refusing to overwrite"):  # without resume: refused
+        run_training(app_cfg("train", over), tmp_path / "killed")
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    for d in ("0_seed:0", "1_seed:1"):
+        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
+    # A single-agent resume of one agent's directory reads it as its own run: finished, unchanged
+    before = (tmp_path / "killed" / "1_seed:1" / "metrics.csv").read_bytes()
+    run_training(app_cfg("train", [*TINY, "seed=1", "resume=true"]), tmp_path / "killed" / "1_seed:1")
+    assert (tmp_path / "killed" / "1_seed:1" / "metrics.csv").read_bytes() == before
+
+
+@pytest.mark.slow
+def test_agents_in_a_curriculum_promote_on_their_own(app_cfg, tmp_path):
+    """Two stages, a promotion rule loose enough that some agents leave stage one early: each
+    agent still equals its separate run, stage by stage (rows, checkpoints, stage.json)."""
+    over = ["curriculum=graded", "curriculum.stages=[I_1,I_2]", "curriculum.budget_scale=0.01", "env.num_envs=5",
+            "agent.compile=false", "train.progress=false", "logger=none"]
+    run_training(app_cfg("train", [*over, "train.agents=3"]), tmp_path / "batched")
+    for seed in range(3):
+        run_training(app_cfg("train", [*over, f"seed={seed}"]), tmp_path / f"single{seed}")
+        for stage in sorted((tmp_path / f"single{seed}" / "stages").iterdir()):
+            mine = tmp_path / "batched" / f"{seed}_seed:{seed}" / "stages" / stage.name
+            assert_same_run(mine, stage)
+            strip = lambda p: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}  # noqa: E731
+            assert strip(mine / "stage.json") == strip(stage / "stage.json")
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("++train.axes={agent.batch_size:[32,64]}", "agent.batch_size"),
+    ("train.agents=0", "train.agents"),
+    ("train.agents_matmul=fast", "train.agents_matmul"),
+    ("agent.warmup_frames=100", "agent.warmup_frames"),
+])
+def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, key, app_cfg, tmp_path):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        run_training(app_cfg("train", [*TINY, "train.agents=2", override]), tmp_path / "run")
+    assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
+
+
+@pytest.mark.slow  # two app processes: about 30 s
+def test_the_train_app_writes_each_agent_a_job_directory(tmp_path):
+    """Through the app: each agent's ``.hydra/`` is its separate run's (its seed, its axis value,
+    no train.agents), so the sweep aggregate reads the run directory as the multirun it stands for."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "valve_torchrl.train", *TINY, "++train.axes={reward.scale:[1.0,30.0]}",
+           f"hydra.run.dir={out}"]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    names = sorted(p.name for p in out.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert names == ["0_reward.scale:1.0+seed:0", "1_reward.scale:30.0+seed:0"]
+    config = yaml.safe_load((out / names[1] / ".hydra" / "config.yaml").read_text())
+    assert config["reward"]["scale"] == 30.0 and config["seed"] == 0
+    assert config["train"]["agents"] == 1 and config["train"]["axes"] == {}
+    jobs = find_jobs(out)
+    assert [j.num for j in jobs] == [0, 1] and all(j.status == "ok" for j in jobs)
+    assert jobs[1].overrides["reward.scale"] == "30.0" and "train.axes" not in jobs[1].overrides
+    # A re-run without resume is refused, and leaves everything as it was
+    def files():  # but the app's log, which records the refusal
+        return {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != "train.log"}
+
+    before = files()
+    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert again.returncode != 0 and "refusing to overwrite" in again.stderr
+    assert files() == before
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_agents_train_on_cuda(app_cfg, tmp_path):
+    summary = run_training(app_cfg("train", [*TINY, "train.agents=2", "env.device=cuda", "sim.device=cuda"]),
+                           tmp_path)
+    assert len(summary["agents"]) == 2
+    assert all(len(rows(tmp_path / d / "metrics.csv")) == 10 for d in ("0_seed:0", "1_seed:1"))
