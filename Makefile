@@ -123,9 +123,16 @@ test -z "$$todo" || $(BIN)/python -m valve_torchrl.evaluate -m experiment=$${tod
   $(SEEDS_EVAL_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/eval/$(1) 'hydra.sweep.subdir=$${experiment}'
 endef
 
+# Training: one process per arm, the two side by side, each training its SEEDS (consecutive) as
+# that many agents at once (train.agents; each agent's run in <arm job>/<i>_seed:<s>/).
+SEEDS_WORDS = $(subst $(comma), ,$(SEEDS))
 reproduce-seeds: $(STAMP) ## Both arms x 5 seeds: train, evaluate, stability, then the aggregate table (runs/reproduce-seeds)
-	$(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(SEEDS) resume=true \
-	  hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 $(QUIET) $(TRAIN_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/train
+	@test "$(SEEDS)" = "$$(seq -s, $(firstword $(SEEDS_WORDS)) $(lastword $(SEEDS_WORDS)))" || \
+	  { echo "SEEDS=$(SEEDS): give consecutive seeds (they train as agents of one process)"; exit 2; }
+	$(BIN)/python -m valve_torchrl.reporting.timed --dir $(SEEDS_DIR) --step train -- \
+	  $(BIN)/python -m valve_torchrl.train -m curriculum=graded,direct seed=$(firstword $(SEEDS_WORDS)) \
+	  train.agents=$(words $(SEEDS_WORDS)) resume=true hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 \
+	  $(QUIET) $(TRAIN_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/train
 	$(call seeds_eval,pid,controllers=[pid])
 	set -o pipefail; $(BIN)/python -m valve_torchrl.reporting.results training-runs $(SEEDS_DIR)/train | \
 	while IFS=$$'\t' read -r name dir; do \

@@ -1,0 +1,156 @@
+"""N agents in one process (``train.agents=N``): how the work per agent scales with N.
+
+For each N (default 1, 2, 4, 8, 16, 32), in a fresh subprocess (so its peak RSS is its own):
+
+- **agent-updates/s** of the stacked update (``agents.stacking.make_agents_update``, batch 64 per
+  agent, the paper's networks, compiled as ``agent.compile`` does), N updates per call, for both
+  ``train.agents_matmul`` modes; the reference is today's single-agent update
+  (``agents.builder.make_update``), measured in the same subprocess;
+- **agent env-frames/s** and **agent-updates/s of training**: frames and updates of every agent
+  over the wall time of a graded curriculum at ``--scale`` (0.1: 843 episodes per agent), run
+  through ``run_training`` as the train app runs it;
+- the **wall time** of that curriculum, and the subprocess's **peak RSS** (``ru_maxrss``: the
+  networks, N replay buffers of ``agent.buffer_size`` included, the env, torch itself).
+
+Targets (issue 17, 2 cores): at N = 8 at least 5x the N = 1 agent-updates/s; at N = 32 peak RSS
+<= 4 GB; 5 agents' full graded curriculum in <= 2x one agent's (run ``--scale 1 --agents 1 5``).
+Writes ``results/agents_scaling.json`` (``--scale`` other than 0.1: ``agents_scaling_scale<s>``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+from _common import ROOT, setup, verdict, write_results
+
+BATCH = 64
+
+
+def _updates_per_s(n: int, matmul: str | None, compile: bool, seconds: float) -> float:
+    """Agent-updates/s: ``matmul`` None is the single agent's own update (the reference)."""
+    import torch
+
+    from valve_torchrl.agents.builder import make_agent, make_update
+    from valve_torchrl.agents.stacking import make_agents_update, stack_agents
+    from valve_torchrl.config import AgentConfig, ExplorationConfig
+    from valve_torchrl.envs.valve_env import ValveEnv
+
+    spec = ValveEnv(batch_size=[1]).action_spec_unbatched
+    agents = []
+    for i in range(n):
+        torch.manual_seed(i)
+        agents.append(make_agent(AgentConfig(), ExplorationConfig(), spec))
+    lead = (n,) if matmul else ()
+    g = torch.Generator().manual_seed(0)
+    batch = [torch.randn(*lead, BATCH, 3, generator=g), torch.rand(*lead, BATCH, 1, generator=g) * 2 - 1,
+             torch.randn(*lead, BATCH, 3, generator=g), torch.randn(*lead, BATCH, 1, generator=g),
+             torch.zeros(*lead, BATCH, 1, dtype=torch.bool), torch.zeros(*lead, BATCH, 1, dtype=torch.bool)]
+    if matmul is None:
+        update = make_update(agents[0], 1.0, compile)
+        call = lambda: update(*batch)  # noqa: E731
+    else:
+        stacked = make_agents_update(stack_agents(agents, matmul), [1.0] * n, compile)
+        call = lambda: stacked(None, *batch)  # noqa: E731
+    for _ in range(20):  # compile and warm up
+        call()
+    calls, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(20):
+            call()
+        calls += 20
+    return calls * (n if matmul else 1) / (time.perf_counter() - t0)
+
+
+def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dict:
+    """Everything measured for ``n`` agents (this process: ``--one N``)."""
+    from hydra import compose, initialize_config_dir
+
+    from valve_torchrl.config import CONF_DIR
+    from valve_torchrl.entry import train_plan
+    from valve_torchrl.training.curriculum import run_training
+
+    setup()
+    out = {"n_agents": n, "updates_per_s": {}}
+    if n == 1:
+        out["updates_per_s"]["single"] = _updates_per_s(1, None, compile, seconds)
+    for mode in ("per_agent", "batched"):
+        out["updates_per_s"][mode] = _updates_per_s(n, mode, compile, seconds)
+    if scale > 0:
+        over = ["curriculum=graded", f"curriculum.budget_scale={scale}", "seed=0", "train.progress=false",
+                "logger=none", f"train.agents={n}", f"train.agents_matmul={matmul}", f"agent.compile={compile}"]
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            plan = train_plan(compose("train", over))
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            summary = run_training(plan, tmp)
+            wall = time.perf_counter() - t0
+        runs = summary["agents"] if n > 1 else [summary]
+        frames = sum(s["frames"] for r in runs for s in r["stages"])
+        updates = sum(s["updates"] for r in runs for s in r["stages"])
+        out.update(curriculum_wall_s=wall, frames=frames, updates=updates, env_frames_per_s=frames / wall,
+                   train_updates_per_s=updates / wall)
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, nargs="+", default=[1, 2, 4, 8, 16, 32])
+    parser.add_argument("--scale", type=float, default=0.1, help="curriculum.budget_scale (0: no curriculum)")
+    parser.add_argument("--matmul", default="per_agent", help="train.agents_matmul of the curriculum")
+    parser.add_argument("--no-compile", dest="compile", action="store_false")
+    parser.add_argument("--seconds", type=float, default=3.0, help="timing of each update measurement")
+    parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.one is not None:
+        print(json.dumps(one(args.one, args.scale, args.matmul, args.compile, args.seconds)))
+        return {}
+    load_before = os.getloadavg()
+    rows = []
+    for n in args.agents:
+        cmd = [sys.executable, __file__, "--one", str(n), "--scale", str(args.scale), "--matmul", args.matmul,
+               "--seconds", str(args.seconds), *([] if args.compile else ["--no-compile"])]
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+        done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+        if done.returncode:
+            sys.exit(f"N = {n} failed:\n{done.stderr[-3000:]}")
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+        print(json.dumps(rows[-1]), flush=True)
+    ref = next((r["updates_per_s"]["single"] for r in rows if r["n_agents"] == 1), None)
+    print(f"\n{'N':>3s} {'upd/s single':>12s} {'upd/s per_agent':>15s} {'upd/s batched':>13s} "
+          f"{'train upd/s':>11s} {'frames/s':>9s} {'curric. s':>9s} {'RSS MB':>7s}")
+    for r in rows:
+        u = r["updates_per_s"]
+        print(f"{r['n_agents']:3d} {u.get('single', float('nan')):12.0f} {u['per_agent']:15.0f} {u['batched']:13.0f} "
+              f"{r.get('train_updates_per_s', float('nan')):11.0f} {r.get('env_frames_per_s', float('nan')):9.0f} "
+              f"{r.get('curriculum_wall_s', float('nan')):9.1f} {r['peak_rss_mb']:7.0f}")
+    by_n = {r["n_agents"]: r for r in rows}
+    verdicts = {}
+    if ref and 8 in by_n:
+        for mode in ("per_agent", "batched"):
+            ratio = by_n[8]["updates_per_s"][mode] / ref
+            verdicts[f"n8_updates_{mode}"] = {"ratio": ratio, "target": 5.0, "verdict": verdict(ratio, 5.0, True)}
+    if 32 in by_n:
+        rss = by_n[32]["peak_rss_mb"] / 1024
+        verdicts["n32_peak_rss_gb"] = {"value": rss, "target": 4.0, "verdict": verdict(rss, 4.0, False)}
+    if 1 in by_n and 5 in by_n and "curriculum_wall_s" in by_n[1]:
+        ratio = by_n[5]["curriculum_wall_s"] / by_n[1]["curriculum_wall_s"]
+        verdicts["n5_curriculum_ratio"] = {"ratio": ratio, "target": 2.0, "verdict": verdict(ratio, 2.0, False)}
+    for name, v in verdicts.items():
+        print(f"{name}: {v.get('ratio', v.get('value')):.2f} (target {v['target']}): {v['verdict']}")
+    results = {"scale": args.scale, "matmul": args.matmul, "compile": args.compile, "batch": BATCH,
+               "load_average_before": list(load_before), "rows": rows, "verdicts": verdicts}
+    name = "agents_scaling" if args.scale == 0.1 else f"agents_scaling_scale{args.scale:g}"
+    print("wrote", write_results(name, results))
+    return results
+
+
+if __name__ == "__main__":
+    main()
