@@ -106,9 +106,12 @@ def test_a_killed_run_resumes_every_agent_to_the_uninterrupted_result(app_cfg, t
 def test_agents_in_a_curriculum_promote_on_their_own(app_cfg, tmp_path):
     """Two stages, a promotion rule loose enough that some agents leave stage one early: each
     agent still equals its separate run, stage by stage (rows, checkpoints, stage.json)."""
-    over = ["curriculum=graded", "curriculum.stages=[I_1,I_2]", "curriculum.budget_scale=0.01", "env.num_envs=5",
-            "agent.compile=false", "train.progress=false", "logger=none"]
-    run_training(app_cfg("train", [*over, "train.agents=3"]), tmp_path / "batched")
+    over = ["curriculum=graded", "curriculum.stages=[{grade:I_1,episodes:30,promote_at:20},{grade:II,episodes:10}]",
+            "curriculum.promote_window=5", "env.num_envs=5", "agent.compile=false", "train.progress=false",
+            "logger=none"]
+    summary = run_training(app_cfg("train", [*over, "train.agents=3"]), tmp_path / "batched")
+    first = [agent["stages"][0]["episodes"] for agent in summary["agents"]]
+    assert first == [30, 10, 30]  # agent 1 reaches promote_at after 10 episodes (measured), the others never
     for seed in range(3):
         run_training(app_cfg("train", [*over, f"seed={seed}"]), tmp_path / f"single{seed}")
         for stage in sorted((tmp_path / f"single{seed}" / "stages").iterdir()):
