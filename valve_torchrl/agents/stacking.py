@@ -29,9 +29,11 @@ stacked run is then bit-identical to its separate run (tested, compiled and eage
 product rounds differently from the single product for some shapes (a CPU ``bmm`` below 400
 multiply-adds runs a plain loop, and a ``(B, K) @ (K, 1)`` product is a BLAS ``gemv`` when single;
 measured: the actor's output layer and the critic's head and action path differ in the last
-bit), so agents then match their separate runs to about 1e-7 over the first updates and in
-distribution thereafter (``tests/integration/test_agents.py``). Neither mode depends on which
-other agents share the stack.
+bit), so agents then match their separate runs to rounding over the first updates (measured:
+at most 7e-6 absolute on any parameter after 5 updates at learning rates 1e-2 and 1e-1,
+``tests/unit/test_stacking.py``) and drift apart after that, as two float32 runs do; no
+distributional check of ``batched`` is written yet. Neither mode depends on which other agents
+share the stack.
 
 The clipping, Adam and target steps have a public path (``fast_path=False``: per agent
 ``clip_grad_norm_``, ``Adam.step``, TorchRL's ``SoftUpdate``) and a fast path through the same
