@@ -33,6 +33,16 @@ from _common import ROOT, setup, verdict, write_results
 BATCH = 64
 
 
+def _batch(lead: tuple) -> list:
+    """A batch of the update's in_keys (DDPG_KEYS), ``(*lead, BATCH, ...)``."""
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    return [torch.randn(*lead, BATCH, 3, generator=g), torch.rand(*lead, BATCH, 1, generator=g) * 2 - 1,
+            torch.randn(*lead, BATCH, 3, generator=g), torch.randn(*lead, BATCH, 1, generator=g),
+            torch.zeros(*lead, BATCH, 1, dtype=torch.bool), torch.zeros(*lead, BATCH, 1, dtype=torch.bool)]
+
+
 def _updates_per_s(n: int, matmul: str | None, compile: bool, seconds: float) -> float:
     """Agent-updates/s: ``matmul`` None is the single agent's own update (the reference)."""
     import torch
@@ -47,11 +57,7 @@ def _updates_per_s(n: int, matmul: str | None, compile: bool, seconds: float) ->
     for i in range(n):
         torch.manual_seed(i)
         agents.append(make_agent(AgentConfig(), ExplorationConfig(), spec))
-    lead = (n,) if matmul else ()
-    g = torch.Generator().manual_seed(0)
-    batch = [torch.randn(*lead, BATCH, 3, generator=g), torch.rand(*lead, BATCH, 1, generator=g) * 2 - 1,
-             torch.randn(*lead, BATCH, 3, generator=g), torch.randn(*lead, BATCH, 1, generator=g),
-             torch.zeros(*lead, BATCH, 1, dtype=torch.bool), torch.zeros(*lead, BATCH, 1, dtype=torch.bool)]
+    batch = _batch((n,) if matmul else ())
     if matmul is None:
         update = make_update(agents[0], 1.0, compile)
         call = lambda: update(*batch)  # noqa: E731
@@ -76,7 +82,7 @@ def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dic
     from valve_torchrl.entry import train_plan
     from valve_torchrl.training.curriculum import run_training
 
-    setup()
+    setup(1)  # as training runs (threads: 1): two OpenMP threads on a shared machine spin-wait
     out = {"n_agents": n, "updates_per_s": {}}
     if n == 1:
         out["updates_per_s"]["single"] = _updates_per_s(1, None, compile, seconds)
@@ -97,6 +103,14 @@ def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dic
         out.update(curriculum_wall_s=wall, frames=frames, updates=updates, env_frames_per_s=frames / wall,
                    train_updates_per_s=updates / wall)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    # A LazyTensorStorage allocates its whole capacity at the first write, but only the pages
+    # written count in the RSS: a short run touches little of it. The full buffers' size, from
+    # the bytes of one stored transition (the update's in_keys), bounds what a long run adds.
+    from valve_torchrl.config import AgentConfig
+
+    per_transition = sum(t[0].numel() * t.element_size() for t in _batch(()))
+    out["replay_full_mb"] = n * AgentConfig().buffer_size * per_transition / 2**20
+    out["peak_rss_full_replay_bound_mb"] = out["peak_rss_mb"] + out["replay_full_mb"]
     return out
 
 
@@ -104,6 +118,8 @@ def main() -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, nargs="+", default=[1, 2, 4, 8, 16, 32])
     parser.add_argument("--scale", type=float, default=0.1, help="curriculum.budget_scale (0: no curriculum)")
+    parser.add_argument("--curriculum-agents", type=int, nargs="*", default=None,
+                        help="the N that also run the curriculum (default: every N of --agents)")
     parser.add_argument("--matmul", default="per_agent", help="train.agents_matmul of the curriculum")
     parser.add_argument("--no-compile", dest="compile", action="store_false")
     parser.add_argument("--seconds", type=float, default=3.0, help="timing of each update measurement")
@@ -115,7 +131,8 @@ def main() -> dict:
     load_before = os.getloadavg()
     rows = []
     for n in args.agents:
-        cmd = [sys.executable, __file__, "--one", str(n), "--scale", str(args.scale), "--matmul", args.matmul,
+        scale = args.scale if args.curriculum_agents is None or n in args.curriculum_agents else 0
+        cmd = [sys.executable, __file__, "--one", str(n), "--scale", str(scale), "--matmul", args.matmul,
                "--seconds", str(args.seconds), *([] if args.compile else ["--no-compile"])]
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
         done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
@@ -130,7 +147,8 @@ def main() -> dict:
         u = r["updates_per_s"]
         print(f"{r['n_agents']:3d} {u.get('single', float('nan')):12.0f} {u['per_agent']:15.0f} {u['batched']:13.0f} "
               f"{r.get('train_updates_per_s', float('nan')):11.0f} {r.get('env_frames_per_s', float('nan')):9.0f} "
-              f"{r.get('curriculum_wall_s', float('nan')):9.1f} {r['peak_rss_mb']:7.0f}")
+              f"{r.get('curriculum_wall_s', float('nan')):9.1f} {r['peak_rss_mb']:7.0f} "
+              f"{r['peak_rss_full_replay_bound_mb']:10.0f}")
     by_n = {r["n_agents"]: r for r in rows}
     verdicts = {}
     if ref and 8 in by_n:
@@ -138,7 +156,7 @@ def main() -> dict:
             ratio = by_n[8]["updates_per_s"][mode] / ref
             verdicts[f"n8_updates_{mode}"] = {"ratio": ratio, "target": 5.0, "verdict": verdict(ratio, 5.0, True)}
     if 32 in by_n:
-        rss = by_n[32]["peak_rss_mb"] / 1024
+        rss = by_n[32]["peak_rss_full_replay_bound_mb"] / 1024  # the bound: full replay buffers
         verdicts["n32_peak_rss_gb"] = {"value": rss, "target": 4.0, "verdict": verdict(rss, 4.0, False)}
     if 1 in by_n and 5 in by_n and "curriculum_wall_s" in by_n[1]:
         ratio = by_n[5]["curriculum_wall_s"] / by_n[1]["curriculum_wall_s"]
