@@ -80,6 +80,7 @@ def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dic
 
     from valve_torchrl.config import CONF_DIR
     from valve_torchrl.entry import train_plan
+    from valve_torchrl.training.agents import run_agents
     from valve_torchrl.training.curriculum import run_training
 
     setup(1)  # as training runs (threads: 1): two OpenMP threads on a shared machine spin-wait
@@ -95,7 +96,7 @@ def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dic
             plan = train_plan(compose("train", over))
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            summary = run_training(plan, tmp)
+            summary = (run_agents if plan.agents else run_training)(plan, tmp)
             wall = time.perf_counter() - t0
         runs = summary["agents"] if n > 1 else [summary]
         frames = sum(s["frames"] for r in runs for s in r["stages"])

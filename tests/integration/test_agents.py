@@ -17,8 +17,14 @@ import yaml
 
 from valve_torchrl.config import ConfigError
 from valve_torchrl.reporting.results import find_jobs, find_training_runs
+from valve_torchrl.training.agents import run_agents
 from valve_torchrl.training.checkpoint import load_checkpoint
-from valve_torchrl.training.curriculum import run_training
+from valve_torchrl.training.curriculum import run_training as run_one
+
+
+def run_training(plan, out_dir, **kwargs):
+    """What the train app runs: one agent's run, or the agents of one (``train.py``)."""
+    return (run_agents if plan.agents else run_one)(plan, out_dir, **kwargs)
 
 TINY = ["grade=I_1", "train.episodes=10", "env.num_envs=5", "agent.compile=false", "train.progress=false",
         "logger=none", "train.validate_every=5", "train.checkpoint_every=5"]
@@ -166,3 +172,9 @@ def test_agents_train_on_cuda(app_cfg, tmp_path):
                            tmp_path)
     assert len(summary["agents"]) == 2
     assert all(len(rows(tmp_path / d / "metrics.csv")) == 10 for d in ("0_seed:0", "1_seed:1"))
+
+
+def test_the_single_run_entry_refuses_a_plan_of_several_agents(app_cfg, tmp_path):
+    with pytest.raises(ValueError, match="run_agents"):
+        run_one(app_cfg("train", [*TINY, "train.agents=2"]), tmp_path / "run")
+    assert not (tmp_path / "run").exists()

@@ -96,10 +96,9 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
 
     ``on_round`` and ``on_start`` are passed to every ``train_stage`` (instrumentation, tests).
     """
-    if plan.agents:  # N agents in one process, each laid out as its own run
-        from valve_torchrl.training.agents import run_agents
-
-        return run_agents(plan, out_dir, on_round=on_round, on_start=on_start)
+    if plan.agents:  # training.agents builds on this module: it cannot be called from here
+        raise ValueError("a plan of several agents (train.agents, train.axes) trains through "
+                         "training.agents.run_agents")
     out_dir = Path(out_dir)
     typed = plan.cfg
     stages = plan_stages(plan)
