@@ -21,18 +21,52 @@ import numpy as np  # noqa: E402
 from valve_torchrl.analysis.sweep import SWEEP_METRICS  # noqa: E402
 from valve_torchrl.reporting.results import read_trace  # noqa: E402
 
-__all__ = ["plot_case_grid", "plot_learning_curves", "plot_sweep", "plot_trace", "read_trace"]
+__all__ = ["STYLES", "controller_styles", "plot_case_grid", "plot_learning_curves", "plot_sweep", "plot_trace",
+           "read_trace"]
 
 COLORS = {"pid": "tab:orange", "ddpg": "tab:blue", "capaci": "tab:green", "open_loop": "tab:gray"}
+#: Line style and width of the known controllers. Curves that coincide stay visible: the widest is
+#: drawn first (lowest z-order) and each narrower one over it, in a dash pattern or width of its own,
+#: so a curve on top of another shows the one below at its sides and in its gaps. (On Expt-2 the
+#: PID's flow and Capaci's coincide until Capaci's first two-move sequence.)
+STYLES = {"pid": ("-", 3.4), "capaci": ((0, (5, 2)), 2.0), "open_loop": ((0, (1, 1.5)), 1.5), "ddpg": ("-", 0.8)}
+#: Styles of the other controllers (the tuned PIs, further policies), in order of appearance.
+EXTRA_STYLES = (((0, (3, 1, 1, 1)), 2.2), ((0, (1, 1)), 1.9), ((0, (8, 2)), 1.3), ((0, (4, 1, 1, 1, 1, 1)), 1.1),
+                ((0, (2, 2)), 0.75), ((0, (6, 1, 1, 1)), 0.6))
+EXTRA_COLORS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:red")
+
+
+def controller_styles(controllers: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """``{controller: {color, ls, lw, zorder}}`` for ``Axes.plot``: distinct (dash, width) pairs.
+
+    The widths decide the drawing order (widest first), so that no curve can hide another that
+    coincides with it: the one on top is narrower, or dashed, or both. Controllers beyond
+    :data:`STYLES` take :data:`EXTRA_STYLES` in order (cycling with a thinner width past its end).
+    """
+    out, extra = {}, 0
+    for ctrl in dict.fromkeys(controllers):
+        if ctrl in STYLES:
+            ls, lw = STYLES[ctrl]
+            color = COLORS[ctrl]
+        else:
+            ls, lw = EXTRA_STYLES[extra % len(EXTRA_STYLES)]
+            lw *= 0.8 ** (extra // len(EXTRA_STYLES))
+            color = EXTRA_COLORS[extra % len(EXTRA_COLORS)]
+            extra += 1
+        out[ctrl] = {"color": color, "ls": ls, "lw": lw}
+    for z, ctrl in enumerate(sorted(out, key=lambda c: -out[c]["lw"])):
+        out[ctrl]["zorder"] = 2 + 0.01 * z
+    return out
 
 
 def _flows(ax, traces, window=None, legend=True):
     first = next(iter(traces.values()))
     sel = slice(None) if window is None else (first["t"] >= window[0]) & (first["t"] <= window[1])
-    ax.plot(first["t"][sel], first["reference"][sel], "k--", lw=1.0, label="reference")
+    ax.plot(first["t"][sel], first["reference"][sel], "k--", lw=1.0, label="reference", zorder=3)
+    styles = controller_styles(list(traces))
     for ctrl, tr in traces.items():
         s = slice(None) if window is None else (tr["t"] >= window[0]) & (tr["t"] <= window[1])
-        ax.plot(tr["t"][s], tr["y"][s], lw=1.0, color=COLORS.get(ctrl), label=ctrl)
+        ax.plot(tr["t"][s], tr["y"][s], label=ctrl, **styles[ctrl])
     ax.set_ylabel("flow")
     ax.grid(alpha=0.3)
     if legend:
@@ -53,8 +87,9 @@ def plot_trace(
     _flows(ax, traces)
     ax.set_title(title)
     axv = fig.add_subplot(gs[1, :], sharex=ax)
+    styles = controller_styles(list(traces))
     for ctrl, tr in traces.items():
-        axv.plot(tr["t"], tr["x"], lw=0.8, color=COLORS.get(ctrl), label=f"{ctrl} valve x")
+        axv.plot(tr["t"], tr["x"], label=f"{ctrl} valve x", **styles[ctrl])
     axv.set_ylabel("valve position, %")
     axv.set_xlabel("t, s")
     axv.grid(alpha=0.3)
