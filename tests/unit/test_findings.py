@@ -226,10 +226,62 @@ def test_valve_wear_both_ways_and_multi_case():
     assert F.valve_wear({}).verdict == "not run"
 
 
+# ------------------------------------------------------------- beyond the paper: the front
+def hand_front(pid_iae=35780.0):
+    """A frontier run of three front members (travel 10, 100, 1000 at IAE 30000, 20000, 10000):
+    linear in log10(travel), the front's IAE at travel 10**2.5 is 15000."""
+    from valve_torchrl.analysis.front_comparison import FrontierRun
+
+    pts = [{"iae": c, "valve_travel": w} for c, w in ((30000.0, 10.0), (20000.0, 100.0), (10000.0, 1000.0),
+                                                       (40000.0, 50.0))]
+    return FrontierRun.from_json({"points": pts, "front_travel": [0, 1, 2],
+                                  "named": {"pid": {"iae": pid_iae, "valve_travel": 123.4}}}, source="hand")
+
+
+FRONT_PID = m(iae=35780.0, valve_travel=123.4)
+
+
+@pytest.mark.parametrize(("rule", "expt"), [(F.expt1_front, "expt1_constant"), (F.expt2_front, "expt2_benchmark"),
+                                            (F.expt5_front, "expt5_arbitrary")])
+def test_beats_front_both_ways(rule, expt):
+    mid = 10 ** 2.5
+    ahead = rule({"pid": FRONT_PID, "ddpg": m(iae=12000.0, valve_travel=mid)}, hand_front())
+    assert ahead.verdict == "reproduced"
+    assert "RL IAE 12000 at travel 316.2 vs the front's 15000 there (x0.8)" in ahead.evidence
+    assert "the front reaches that IAE at travel 631" in ahead.evidence  # 10**2.8
+    behind = rule({"pid": FRONT_PID, "ddpg": m(iae=19000.0, valve_travel=mid)}, hand_front())
+    assert behind.verdict == "not reproduced" and "(x1.267)" in behind.evidence
+    # 5 % better is required: 0.96 of the front is beyond it, yet not counted as beating it.
+    assert rule({"pid": FRONT_PID, "ddpg": m(iae=0.96 * 15000.0, valve_travel=mid)}, hand_front()).verdict \
+        == "not reproduced"
+    assert rule({"pid": FRONT_PID, "ddpg": m(iae=0.95 * 15000.0, valve_travel=mid)}, hand_front()).verdict \
+        == "reproduced"
+    # Not run: no frontier, a frontier of another config, RL gentler than every member, RL absent.
+    no = rule({"pid": FRONT_PID, "ddpg": m(iae=12000.0, valve_travel=mid)}, None)
+    assert no.verdict == "not run" and f"frontier/{expt}/frontier.json missing" in no.evidence
+    other = rule({"pid": FRONT_PID, "ddpg": m(iae=12000.0, valve_travel=mid)}, hand_front(pid_iae=30000.0))
+    assert other.verdict == "not run" and "another experiment config" in other.evidence
+    gentle = rule({"pid": FRONT_PID, "ddpg": m(iae=12000.0, valve_travel=5.0)}, hand_front())
+    assert gentle.verdict == "not run" and "not comparable" in gentle.evidence
+    assert rule({"pid": FRONT_PID}, hand_front()).verdict == "not run"
+    assert rule({}, hand_front()).verdict == "not run"
+
+
+def test_evaluate_findings_reads_the_fronts():
+    mid = 10 ** 2.5
+    res = {"expt2_benchmark": {"pid": FRONT_PID, "ddpg": m(iae=12000.0, valve_travel=mid)},
+           "expt5_arbitrary": {"pid": FRONT_PID, "ddpg": m(iae=19000.0, valve_travel=mid)}}
+    out = {f.key: f.verdict for f in F.evaluate_findings(res, {}, {"expt2_benchmark": hand_front(),
+                                                                   "expt5_arbitrary": hand_front()})}
+    assert (out["expt1_front"], out["expt2_front"], out["expt5_front"]) == ("not run", "reproduced",
+                                                                            "not reproduced")
+    assert F.evaluate_findings(res)[-2].verdict == "not run"  # no fronts given
+
+
 # ------------------------------------------------------------------------------- all
 def test_evaluate_findings_on_nothing_is_all_not_run():
     out = F.evaluate_findings({})
-    assert len(out) == 13 and {f.verdict for f in out} == {"not run"}
+    assert len(out) == 16 and {f.verdict for f in out} == {"not run"}
     assert len({f.key for f in out}) == len(out)
     assert all(f.rule and f.claim for f in out)
 
@@ -257,7 +309,9 @@ def test_fmt_number():
 def test_registry_lists_every_rule_once_in_the_papers_order():
     keys = [rule.key for rule, _ in F.FINDINGS]
     assert keys == [f.key for f in F.evaluate_findings({})] and len(set(keys)) == len(keys)
-    assert keys[:4] == ["expt1_pid", "expt1_rl", "expt1_ripples", "expt1_doe"] and keys[-1] == "overall_valve_wear"
+    assert keys[:4] == ["expt1_pid", "expt1_rl", "expt1_ripples", "expt1_doe"]
+    # The paper's claims end with the overall one; the claims beyond the paper follow.
+    assert keys[12:] == ["overall_valve_wear", "expt1_front", "expt2_front", "expt5_front"]
     # The traces the rules read are traces the evaluation writes: one per single-case experiment
     # or per case of a multi-case one (the registry's cases).
     from valve_torchrl import paper

@@ -31,6 +31,10 @@ Readings (ours, **reading**):
   that level for most of the run.
 - The Expt-1 DoE finding (RL is smooth with both factors low, and its oscillation comes mainly
   from the delay) is the paper's DoE discussion; SPEC's list leaves it out, the report adds it.
+- Beyond the paper (issue 13), after its claims: on Expt-1, Expt-2 and Expt-5, *RL tracks better
+  than the best PI at equal valve travel*, the claim "RL tracks better" held against the
+  tracking-wear front instead of the paper's PID (:func:`beats_front`; the comparison and its
+  readings are :mod:`valve_torchrl.analysis.front_comparison`).
 """
 
 from __future__ import annotations
@@ -44,6 +48,12 @@ from typing import Any
 import numpy as np
 
 from valve_torchrl import paper
+from valve_torchrl.analysis.front_comparison import (
+    CONSISTENCY_RTOL,
+    FRONT_IAE_RATIO_MAX,
+    FrontierRun,
+    compare_with_front,
+)
 from valve_torchrl.formatting import fmt_number
 
 __all__ = [
@@ -54,6 +64,7 @@ __all__ = [
     "FINDINGS",
     "FLAT_BAND_FRAC",
     "FLAT_TOP_MIN_SHARE",
+    "FRONT_IAE_RATIO_MAX",
     "Finding",
     "LAG_MARGIN_S",
     "MAX_LAG_S",
@@ -62,6 +73,7 @@ __all__ = [
     "TOP_QUANTILE",
     "TRACES",
     "VERDICTS",
+    "beats_front",
     "evaluate_findings",
     "expt1_doe",
     "expt1_pid",
@@ -606,6 +618,47 @@ def valve_wear(results: Mapping[str, Mapping | None]) -> list[tuple[str, bool]]:
     ]
 
 
+# ------------------------------------------------------------- beyond the paper: the front
+def beats_front(key: str, label: str, experiment: str) -> Callable[..., Finding]:
+    """The rule "RL tracks better than the best PI at equal valve travel" for one experiment.
+
+    The paper's "RL tracks better" held against the tracking-wear front of a frontier run instead
+    of the paper's PID (issue 13). The comparison, the consistency check of the two runs and their
+    readings are :func:`valve_torchrl.analysis.front_comparison.compare_with_front`.
+
+    Returns
+    -------
+    callable
+        ``rule(metrics, frontier=None) -> Finding``; `metrics` is the experiment's
+        ``metrics.json`` (``{controller: {iae, valve_travel, ...}}``) and `frontier` its
+        :class:`~valve_torchrl.analysis.front_comparison.FrontierRun` (None: not run).
+    """
+
+    @_rule(key, f"{label}: RL tracks better than the best PI at equal valve travel (beyond the paper: "
+                "the tracking-wear front)",
+           f"RL IAE <= {FRONT_IAE_RATIO_MAX:g} x the front's IAE at RL's valve travel (linear in "
+           "log10(travel) between front members); the frontier run's PID equals the evaluation's to "
+           f"{CONSISTENCY_RTOL:g} (the same experiment simulated)")
+    def rule(m: Mapping, frontier: FrontierRun | None = None) -> list[tuple[str, bool]]:
+        _need(m, experiment)
+        if frontier is None:
+            raise _Missing(f"frontier/{experiment}/frontier.json missing")
+        c = compare_with_front(m.get(RL), frontier, m.get(PID))
+        if c["status"] is not None:
+            raise _Missing(c["status"])
+        needs = ("the front never reaches that IAE" if c["front_travel"] is None
+                 else f"the front reaches that IAE at travel {fmt_number(c['front_travel'])}")
+        return [(f"RL IAE {fmt_number(c['iae'])} at travel {fmt_number(c['valve_travel'])} vs the front's "
+                 f"{fmt_number(c['front_iae'])} there (x{fmt_number(c['iae_ratio'])}); {needs}", c["beats"])]
+
+    return rule
+
+
+expt1_front = beats_front("expt1_front", "Expt-1", "expt1_constant")
+expt2_front = beats_front("expt2_front", "Expt-2", "expt2_benchmark")
+expt5_front = beats_front("expt5_front", "Expt-5", "expt5_arbitrary")
+
+
 # --------------------------------------------------------------------------- registry
 #: The traces whose shape the rules use (:func:`trace_summary` of ``eval/<key>/trace.csv``), keyed
 #: ``experiment`` (single case) or ``experiment/case``.
@@ -616,31 +669,36 @@ def _expt6_traces(traces: Mapping[str, Mapping]) -> dict[str, Mapping]:
     return {c: traces[f"expt6_perturbation/{c}"] for c in _EXPT6_CASES if f"expt6_perturbation/{c}" in traces}
 
 
-#: Every finding, in the paper's order: ``(rule, inputs)``, where ``inputs(results, traces)``
-#: returns the rule's arguments from the experiments that ran (``{experiment: metrics.json}``,
-#: those not run left out) and the :data:`TRACES` summaries. A new finding is one rule above and
-#: one entry here.
-FINDINGS: tuple[tuple[Callable[..., Finding], Callable[[Mapping, Mapping], tuple]], ...] = (
-    (expt1_pid, lambda r, t: (r.get("expt1_constant"),)),
-    (expt1_rl, lambda r, t: (r.get("expt1_constant"),)),
-    (expt1_ripples, lambda r, t: (r.get("expt1_constant"),)),
-    (expt1_doe, lambda r, t: (r.get("expt1_doe"),)),
-    (expt2_tracking, lambda r, t: (r.get("expt2_benchmark"), t.get("expt2_benchmark"))),
-    (expt5_tracking, lambda r, t: (r.get("expt5_arbitrary"), t.get("expt5_arbitrary"))),
-    (noise_reference, lambda r, t: (r.get("expt3a_noise_reference"), r.get("expt2_benchmark"))),
-    (noise_plant_input, lambda r, t: (r.get("expt3b_noise_plant_input"), r.get("expt2_benchmark"))),
-    (expt3c_alike, lambda r, t: (r.get("expt3c_noise_plant_output"), r.get("expt2_benchmark"))),
-    (expt4_alike, lambda r, t: (r.get("expt4_vibration"), r.get("expt2_benchmark"))),
-    (expt6_rl_clamp, lambda r, t: (_expt6_traces(t),)),
-    (expt6_pid_follows, lambda r, t: (r.get("expt6_perturbation"), _expt6_traces(t), r.get("expt2_benchmark"),
-                                      t.get("expt2_benchmark"))),
-    (valve_wear, lambda r, t: (r,)),
+#: Every finding: the paper's claims in the paper's order, then the claims beyond the paper (the
+#: tracking-wear front). Each entry is ``(rule, inputs)``, where ``inputs(results, traces, fronts)``
+#: returns the rule's arguments from the experiments that ran (``{experiment: metrics.json}``, those
+#: not run left out), the :data:`TRACES` summaries and the frontier runs (``{experiment:
+#: FrontierRun}``). A new finding is one rule above and one entry here.
+FINDINGS: tuple[tuple[Callable[..., Finding], Callable[[Mapping, Mapping, Mapping], tuple]], ...] = (
+    (expt1_pid, lambda r, t, f: (r.get("expt1_constant"),)),
+    (expt1_rl, lambda r, t, f: (r.get("expt1_constant"),)),
+    (expt1_ripples, lambda r, t, f: (r.get("expt1_constant"),)),
+    (expt1_doe, lambda r, t, f: (r.get("expt1_doe"),)),
+    (expt2_tracking, lambda r, t, f: (r.get("expt2_benchmark"), t.get("expt2_benchmark"))),
+    (expt5_tracking, lambda r, t, f: (r.get("expt5_arbitrary"), t.get("expt5_arbitrary"))),
+    (noise_reference, lambda r, t, f: (r.get("expt3a_noise_reference"), r.get("expt2_benchmark"))),
+    (noise_plant_input, lambda r, t, f: (r.get("expt3b_noise_plant_input"), r.get("expt2_benchmark"))),
+    (expt3c_alike, lambda r, t, f: (r.get("expt3c_noise_plant_output"), r.get("expt2_benchmark"))),
+    (expt4_alike, lambda r, t, f: (r.get("expt4_vibration"), r.get("expt2_benchmark"))),
+    (expt6_rl_clamp, lambda r, t, f: (_expt6_traces(t),)),
+    (expt6_pid_follows, lambda r, t, f: (r.get("expt6_perturbation"), _expt6_traces(t), r.get("expt2_benchmark"),
+                                         t.get("expt2_benchmark"))),
+    (valve_wear, lambda r, t, f: (r,)),
+    (expt1_front, lambda r, t, f: (r.get("expt1_constant"), f.get("expt1_constant"))),
+    (expt2_front, lambda r, t, f: (r.get("expt2_benchmark"), f.get("expt2_benchmark"))),
+    (expt5_front, lambda r, t, f: (r.get("expt5_arbitrary"), f.get("expt5_arbitrary"))),
 )
 
 
 def evaluate_findings(results: Mapping[str, Mapping | None],
-                      traces: Mapping[str, Mapping] | None = None) -> list[Finding]:
-    """Every finding of :data:`FINDINGS`, in the paper's order.
+                      traces: Mapping[str, Mapping] | None = None,
+                      fronts: Mapping[str, FrontierRun] | None = None) -> list[Finding]:
+    """Every finding of :data:`FINDINGS`, in its order.
 
     Parameters
     ----------
@@ -648,6 +706,8 @@ def evaluate_findings(results: Mapping[str, Mapping | None],
         ``{experiment: metrics.json content}``; a missing or None experiment was not run.
     traces : mapping, optional
         :func:`trace_summary` per trace of :data:`TRACES`.
+    fronts : mapping, optional
+        ``{experiment: FrontierRun}`` of the frontier runs (missing: the front rows are not run).
 
     Returns
     -------
@@ -655,4 +715,5 @@ def evaluate_findings(results: Mapping[str, Mapping | None],
     """
     ran = {k: v for k, v in results.items() if v}
     traces = traces or {}
-    return [rule(*inputs(ran, traces)) for rule, inputs in FINDINGS]
+    fronts = fronts or {}
+    return [rule(*inputs(ran, traces, fronts)) for rule, inputs in FINDINGS]
