@@ -1,7 +1,9 @@
 """The report builder on the fixture reproduce directory (tests/fixtures/reproduce, real numbers).
 
 The fixture (rebuilt by tests/fixtures/make_reproduce_fixture.py) lacks expt3b, expt3c and
-expt4, has no capaci in expt5 and no provenance.json, so the "not run" paths run on real files.
+expt4, has no capaci in expt5 and no provenance.json, so the "not run" paths run on real files;
+its frontier/ holds the frontier app's runs of Expt-1, 2 and 5 at a 4 x 3 PI grid. The headline's
+numbers are also checked on a hand-made run whose values are computed here.
 Also the HTML page (reporting.html), provenance (reporting.provenance) and the paper registry
 (valve_torchrl.paper) against conf/, the Makefile and the paper's own sums.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -134,12 +137,90 @@ def test_stability_table(built):
     assert close(pm["pid"], pid["pm_deg"])
 
 
+# ------------------------------------------------------------------------ headline
+def log_interp(front_w, front_c, travel):
+    """The front's IAE at a travel, linear in log10(travel) (written here, not the code's)."""
+    lw = [math.log10(w) for w in front_w]
+    for (w0, c0), (w1, c1) in zip(zip(lw, front_c, strict=True), zip(lw[1:], front_c[1:], strict=True),
+                                  strict=False):
+        if w0 <= math.log10(travel) <= w1:
+            return c0 + (c1 - c0) * (math.log10(travel) - w0) / (w1 - w0)
+    return front_c[-1] if math.log10(travel) > lw[-1] else None
+
+
+def hand_frontier(pid_iae=35780.0):
+    """Three front members (travel 10, 100, 1000 at IAE 30000, 20000, 10000) and a dominated one."""
+    pts = [{"Kp": 1.0, "Ki": 0.01, "iae": c, "valve_travel": w, "valve_reversals": 1.0}
+           for c, w in ((30000.0, 10.0), (20000.0, 100.0), (10000.0, 1000.0), (40000.0, 50.0))]
+    return {"experiment": "x", "family": "pi", "mode": "grid", "n_members": 4, "points": pts,
+            "front_travel": [0, 1, 2], "front_reversals": [0], "named": {"pid": {"iae": pid_iae, "valve_travel": 123.4}}}
+
+
+def _write(path: Path, doc) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc))
+
+
+def test_headline_on_a_hand_made_run(tmp_path):
+    root, mid = tmp_path / "r", 10 ** 2.5
+    pid = {"iae": 35780.0, "valve_travel": 123.4}
+    _write(root / "eval" / "expt2_benchmark" / "metrics.json", {"pid": pid, "ddpg": {"iae": 12000.0, "valve_travel": mid}})
+    _write(root / "eval" / "expt5_arbitrary" / "metrics.json", {"pid": pid, "ddpg": {"iae": 19000.0, "valve_travel": mid}})
+    _write(root / "eval" / "expt1_constant" / "metrics.json", {"pid": pid, "ddpg": {"iae": 9000.0, "valve_travel": mid}})
+    _write(root / "frontier" / "expt2_benchmark" / "frontier.json", hand_frontier())
+    _write(root / "frontier" / "expt5_arbitrary" / "frontier.json", hand_frontier())
+    _write(root / "frontier" / "expt1_constant" / "frontier.json", hand_frontier(pid_iae=30000.0))  # another config
+    md = R.build_report(root).read_text()
+    assert md.index("## Headline") < md.index("## Results beside the paper")
+    vs_pid = as_dict(table_after(md, "### RL against the paper's PID"))
+    assert vs_pid["Expt-2"]["RL IAE"] == "12000" and vs_pid["Expt-2"]["PID IAE"] == "35780"
+    assert close(vs_pid["Expt-2"]["RL / PID IAE"][1:], 12000.0 / 35780.0)
+    assert close(vs_pid["Expt-5"]["RL / PID valve travel"][1:], mid / 123.4)
+    vs_front = as_dict(table_after(md, "### RL against the best PI at equal valve travel"))
+    e2, e5, e1 = vs_front["Expt-2"], vs_front["Expt-5"], vs_front["Expt-1"]
+    beats = "RL beats the best PI (<= x0.95)"
+    assert close(e2["best PI's IAE at RL's travel"], 15000.0) and close(e2["RL / best PI IAE"][1:], 0.8)
+    # IAE 12000 is 0.8 of the way from 20000 (travel 100) to 10000 (travel 1000), in log10(travel).
+    assert close(e2["travel the front needs for RL's IAE"], 10 ** 2.8)
+    assert close(e2["RL travel / that"][1:], 10 ** -0.3) and e2[beats] == "**yes**"
+    assert close(e5["RL / best PI IAE"][1:], 19000.0 / 15000.0) and e5[beats] == "**no**"
+    assert close(e5["travel the front needs for RL's IAE"], 10 ** 2.1)
+    assert close(e2["PID / best PI IAE at the PID's travel"][1:], 35780.0 / log_interp([10, 100, 1000],
+                                                                                      [30000, 20000, 10000], 123.4))
+    assert e2["front"] == "pi grid, 4 members"
+    assert e1["best PI's IAE at RL's travel"] == R.NOT_RUN and e1[beats] == R.NOT_RUN  # refused
+    (note,) = [ln for ln in md.splitlines() if ln.startswith("- expt1_constant: ")]
+    assert "simulated another experiment config: its PID iae 30000.0 against the evaluation's 35780.0" in note
+    assert ("RL's IAE is below the paper's PID's on 3 of 3 experiments with both; RL beats the best PI at its own "
+            "valve travel (an IAE at most 0.95 x the front's there) on 1 of 2 experiments with a front.") in md
+    findings = {r[0].split(":")[0] + (" front" if "best PI" in r[0] else ""): r[2]
+                for r in table_after(md, "## Findings")[1:]}
+    assert (findings["Expt-1 front"], findings["Expt-2 front"], findings["Expt-5 front"]) == (
+        "**not run**", "**reproduced**", "**not reproduced**")
+
+
+def test_headline_on_the_fixture(built):
+    """The fixture's frontier runs (the app at a 4 x 3 grid) against its evaluations, re-read here."""
+    _, md, _ = built
+    vs_front = as_dict(table_after(md, "### RL against the best PI at equal valve travel"))
+    for expt, label in (("expt1_constant", "Expt-1"), ("expt2_benchmark", "Expt-2"), ("expt5_arbitrary", "Expt-5")):
+        doc, rl = load(f"frontier/{expt}/frontier.json"), load(f"eval/{expt}/metrics.json")["ddpg"]
+        front = [doc["points"][i] for i in doc["front_travel"]]
+        want = log_interp([p["valve_travel"] for p in front], [p["iae"] for p in front], rl["valve_travel"])
+        row = vs_front[label]
+        assert close(row["best PI's IAE at RL's travel"], want), expt
+        assert close(row["RL / best PI IAE"][1:], rl["iae"] / want)
+        assert row["RL beats the best PI (<= x0.95)"] == ("**yes**" if rl["iae"] <= 0.95 * want else "**no**")
+        assert row["front"] == f"pi grid, {len(doc['points'])} members"
+
+
 def test_findings_table_matches_the_rules(built):
     root, md, _ = built
     rows = table_after(md, "## Findings")
     assert rows[0] == ["claim", "our numbers", "verdict"]
     res = load_results(root)
-    expected = evaluate_findings(res.experiments, res.traces)
+    assert set(res.fronts) == {"expt1_constant", "expt2_benchmark", "expt5_arbitrary"}
+    expected = evaluate_findings(res.experiments, res.traces, res.fronts)
     assert len(rows) - 1 == len(expected)
     for row, f in zip(rows[1:], expected, strict=True):
         assert row[0] == f.claim and row[2] == f"**{f.verdict}**"
@@ -147,12 +228,14 @@ def test_findings_table_matches_the_rules(built):
     verdicts = {f.key: f.verdict for f in expected}
     assert verdicts["expt3b_noise_plant_input"] == "not run"
     assert verdicts["expt1_pid"] != "not run"  # Expt-1 ran: judged on its numbers
+    assert verdicts["expt2_front"] != "not run"  # the fixture's frontier ran with the evaluation's config
 
 
 def test_sections_and_headings(built):
     _, md, _ = built
     headings = [ln for ln in md.splitlines() if ln.startswith("#")]
-    for h in ("# Reproduction report", "## Results beside the paper", "### Experiments",
+    for h in ("# Reproduction report", "## Headline", "### RL against the paper's PID",
+              "### RL against the best PI at equal valve travel", "## Results beside the paper", "### Experiments",
               "### Graded Learning", "### Stability", "## Findings", "## Seeds aggregate", "## Provenance"):
         assert any(x.startswith(h) for x in headings), h
     for e in paper.EXPERIMENTS:
@@ -172,8 +255,9 @@ def test_every_link_points_to_an_existing_file(built):
     # Every figure of the fixture that the report knows about is shown.
     shown = {Path(link).name for link in links}
     for png in ("expt1_constant.png", "expt1_doe_grid.png", "expt6_perturbation_grid.png", "benchmark_low.png",
-                "learning_curves.png", "stability_bode.png", "stability_step.png"):
+                "learning_curves.png", "stability_bode.png", "stability_step.png", "frontier.png"):
         assert png in shown
+    assert sum(Path(link).name == "frontier.png" for link in links) == 3  # Expt-1, 2 and 5
 
 
 def test_html_is_self_contained(built):
@@ -211,6 +295,8 @@ def test_empty_directory_is_all_not_run(tmp_path):
     assert stab["plant fit P (%)"]["ddpg"] == R.NOT_RUN and stab["plant fit P (%)"]["paper"] == "97.15"
     findings = table_after(md, "## Findings")[1:]
     assert {r[2] for r in findings} == {"**not run**"}
+    vs_front = as_dict(table_after(md, "### RL against the best PI at equal valve travel"))
+    assert all(set(list(r.values())[1:]) == {R.NOT_RUN} for r in vs_front.values()) and len(vs_front) == 3
     prov = as_dict(table_after(md, "## Provenance"))
     assert prov["total wall time"]["value"] == R.NOT_RUN
     assert (tmp_path / "report.html").is_file()

@@ -8,6 +8,9 @@ gives a ``not run`` row, never a crash.
 
 The report is :data:`SECTIONS`, in order, each a function of the loaded results:
 
+0. *Headline*: on Expt-1, Expt-2 and Expt-5, RL against the paper's PID and against the best PI
+   at the same valve travel (the tracking-wear front of ``frontier/<experiment>/frontier.json``,
+   :func:`valve_torchrl.analysis.front_comparison.headline`), with the frontier figures.
 1. *Results beside the paper*: per experiment of :data:`valve_torchrl.paper.EXPERIMENTS`, the
    SPEC section 3 metrics of each controller (rows) with the paper's words above them; the
    Graded-Learning table (the paper's episodes and hours against our episodes and wall time); the
@@ -34,6 +37,7 @@ from typing import Any
 
 from valve_torchrl.analysis.aggregate import PID, RL
 from valve_torchrl.analysis.findings import Finding, evaluate_findings
+from valve_torchrl.analysis.front_comparison import FRONT_IAE_RATIO_MAX, headline
 from valve_torchrl.formatting import fmt_number
 from valve_torchrl.io import atomic_write_text
 from valve_torchrl.paper import (
@@ -43,6 +47,7 @@ from valve_torchrl.paper import (
     TOTAL_EPISODES,
     TOTAL_HOURS,
     Experiment,
+    experiment,
 )
 from valve_torchrl.reporting import aggregate as seeds_aggregate
 from valve_torchrl.reporting.html import markdown_to_html
@@ -60,6 +65,7 @@ __all__ = [
     "Context",
     "build_report",
     "grades_rows",
+    "headline_rows",
     "metrics_table",
     "render_markdown",
     "run_report",
@@ -86,6 +92,77 @@ class Context:
     md_dir: Path
     aggregate: Mapping[str, Any] | None = None  # aggregate.json content
     aggregate_path: Path | None = None
+
+
+# ------------------------------------------------------------------------- headline
+def _ratio_cell(v) -> str:
+    return NOT_RUN if v is None else f"x{fmt_number(v)}"
+
+
+def headline_rows(rows: Sequence[Mapping[str, Any]]) -> tuple[list[list[str]], list[list[str]]]:
+    """The headline's two tables from :func:`~valve_torchrl.analysis.front_comparison.headline`.
+
+    Returns
+    -------
+    (list, list)
+        Rows against the paper's PID (experiment, RL IAE, RL travel, PID IAE, PID travel, RL/PID
+        IAE, RL/PID travel) and against the front (experiment, front, front IAE at RL's travel,
+        RL/front IAE, travel the front needs for RL's IAE, RL travel/that, beats, PID/front IAE at
+        the PID's travel). A value that could not be computed is ``not run``.
+    """
+    vs_pid, vs_front = [], []
+    for r in rows:
+        title = experiment(r["experiment"]).title.split(":")[0]
+        rl, pid, ratio = r["rl"] or {}, r["pid"] or {}, r["rl_over_pid"] or {}
+
+        def num(d, k):
+            return fmt_number(d[k]) if k in d else NOT_RUN
+
+        vs_pid.append([title, num(rl, "iae"), num(rl, "valve_travel"), num(pid, "iae"), num(pid, "valve_travel"),
+                       _ratio_cell(ratio.get("iae")), _ratio_cell(ratio.get("valve_travel"))])
+        c, cp, fr = r["rl_front"], r["pid_front"], r["frontier"]
+        front = NOT_RUN if fr is None else f"{fr['family']} {fr['mode']}, {fr['n_members']} members"
+        if c["status"] is None:
+            needs = "never" if c["front_travel"] is None else fmt_number(c["front_travel"])
+            cells = [fmt_number(c["front_iae"]), _ratio_cell(c["iae_ratio"]), needs, _ratio_cell(c["travel_ratio"]),
+                     f"**{fmt_number(c['beats'])}**"]
+        else:
+            cells = [NOT_RUN] * 5
+        vs_front.append([title, front, *cells, _ratio_cell(cp["iae_ratio"])])
+    return vs_pid, vs_front
+
+
+def _headline_section(ctx: Context) -> list[str]:
+    rows = headline(ctx.res.experiments, ctx.res.fronts)
+    beats_pid = [r["rl_over_pid"]["iae"] < 1.0 for r in rows if r["rl_over_pid"]]
+    judged = [r["rl_front"]["beats"] for r in rows if r["rl_front"]["status"] is None]
+    lines = heading(2, "Headline: RL against the paper's PID and the best PI at equal valve travel") + [
+        f"RL's IAE is below the paper's PID's on {sum(beats_pid)} of {len(beats_pid)} experiments with both; "
+        f"RL beats the best PI at its own valve travel (an IAE at most {FRONT_IAE_RATIO_MAX:g} x the front's "
+        f"there) on {sum(judged)} of {len(judged)} experiments with a front.", "",
+        "The numbers of RL (`ddpg`) and the PID are the evaluation's (`eval/<experiment>/metrics.json`). "
+        "The best PI at a valve travel is the tracking-wear front of `frontier/<experiment>/frontier.json` "
+        "(`python -m valve_torchrl.frontier`: a grid of PI controllers in one batched run, the same noise) "
+        "read at that travel, linear in log10(travel) between front members; a grid's front bounds the "
+        "family's best from above. Valve travel in % (the sum of |dx|); ratios are RL's over the other's.", ""]
+    vs_pid, vs_front = headline_rows(rows)
+    lines += heading(3, "RL against the paper's PID")
+    lines += markdown_table(["experiment", "RL IAE", "RL valve travel", "PID IAE", "PID valve travel",
+                             "RL / PID IAE", "RL / PID valve travel"], vs_pid)
+    lines += heading(3, "RL against the best PI at equal valve travel")
+    lines += markdown_table(["experiment", "front", "best PI's IAE at RL's travel", "RL / best PI IAE",
+                             "travel the front needs for RL's IAE", "RL travel / that",
+                             f"RL beats the best PI (<= x{FRONT_IAE_RATIO_MAX:g})",
+                             "PID / best PI IAE at the PID's travel"], vs_front)
+    notes = [f"- {r['experiment']}: {r['rl_front']['status']}" for r in rows if r["rl_front"]["status"] is not None]
+    notes += [f"- {r['experiment']}: the frontier run's PID was not compared ({r['rl_front']['consistency']})"
+              for r in rows if (r["rl_front"]["consistency"] or "").startswith("unchecked")]
+    if notes:
+        lines += ["Not compared, or compared unchecked:", "", *notes, ""]
+    for r in rows:
+        lines += figure(ctx.res.root / "frontier" / r["experiment"] / "frontier.png",
+                        f"{r['experiment']}: tracking against valve wear", ctx.md_dir)
+    return lines
 
 
 # ---------------------------------------------------------------------- experiments
@@ -256,7 +333,7 @@ def _findings_table(findings: Sequence[Finding]) -> list[str]:
 
 
 def _findings_section(ctx: Context) -> list[str]:
-    return _findings_table(evaluate_findings(ctx.res.experiments, ctx.res.traces))
+    return _findings_table(evaluate_findings(ctx.res.experiments, ctx.res.traces, ctx.res.fronts))
 
 
 # --------------------------------------------------------------------------- aggregate
@@ -265,7 +342,8 @@ def _aggregate_section(ctx: Context) -> list[str]:
     if ctx.aggregate is None:
         return lines + [f"*{NOT_RUN}: no seeds aggregate (`aggregate/aggregate.json`; "
                         "`python -m valve_torchrl.report seeds_dir=...` builds it).*", ""]
-    return lines + [f"From `{ctx.aggregate_path}`.", ""] + seeds_aggregate.render_sections(ctx.aggregate, 3)
+    return lines + [f"From `{ctx.aggregate_path}`.", ""] + seeds_aggregate.render_sections(ctx.aggregate, 3,
+                                                                                            ctx.md_dir)
 
 
 def _find_aggregate(root: Path) -> Path | None:
@@ -308,10 +386,10 @@ def _provenance_section(ctx: Context) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- build
-#: The report's sections, in order; each ``(Context) -> Markdown lines``. A new section (issue
-#: 13's tracking-wear front, say) is one function and one entry here.
+#: The report's sections, in order; each ``(Context) -> Markdown lines``. A new section is one
+#: function and one entry here.
 SECTIONS: tuple[Callable[[Context], list[str]], ...] = (
-    _results_section, _findings_section, _aggregate_section, _provenance_section,
+    _headline_section, _results_section, _findings_section, _aggregate_section, _provenance_section,
 )
 
 

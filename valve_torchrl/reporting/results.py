@@ -13,6 +13,7 @@ Layouts read:
       eval/<experiment>/metrics.json, trace.csv, <experiment>.png      (single-case experiments)
       eval/<experiment>/metrics.json, <case>/..., <experiment>_grid.png  (multi-case experiments)
       stability/{ddpg,pid}/stability.json, stability_bode.png, stability_step.png
+      frontier/<experiment>/frontier.json, frontier.png                  (Expt-1, 2 and 5)
       provenance.json                                                   (optional)
 
 - a seeds study (:func:`load_seeds_study`, ``runs/reproduce-seeds/``, ``make reproduce-seeds``)::
@@ -21,6 +22,7 @@ Layouts read:
       eval/<arm>_s<seed>/<experiment>/metrics.json      (the evaluate multirun of each policy)
       eval/pid/<experiment>/metrics.json                (the PID, once)
       stability/<arm>_s<seed>/stability.json            (optional)
+      frontier/<experiment>/frontier.json, frontier.png  (every seed's policy overlaid; optional)
 
 - a sweep (:func:`find_jobs`): ``<sweep_dir>/<job>/.hydra/{overrides,hydra}.yaml`` and
   ``training.json`` or ``error.txt``.
@@ -46,6 +48,8 @@ import yaml
 
 from valve_torchrl.analysis.aggregate import PID, RL
 from valve_torchrl.analysis.findings import TRACES, trace_summary
+from valve_torchrl.analysis.front_comparison import EXPERIMENTS as FRONT_EXPERIMENTS
+from valve_torchrl.analysis.front_comparison import FrontierRun
 from valve_torchrl.analysis.sweep import SweepJob, job_metrics
 from valve_torchrl.paper import EXPERIMENT_NAMES, EXPERIMENTS
 
@@ -56,6 +60,7 @@ __all__ = [
     "TrainingRun",
     "find_jobs",
     "find_training_runs",
+    "load_fronts",
     "load_results",
     "load_seeds_study",
     "read_json",
@@ -94,6 +99,27 @@ def read_trace(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
+def load_fronts(frontier_dir: str | Path, experiments=FRONT_EXPERIMENTS) -> dict[str, FrontierRun]:
+    """``<frontier_dir>/<experiment>/frontier.json`` of each experiment that has one.
+
+    Returns
+    -------
+    dict
+        ``{experiment: FrontierRun}``; an absent file is left out, an unreadable one too (logged).
+    """
+    out = {}
+    for expt in experiments:
+        path = Path(frontier_dir) / expt / "frontier.json"
+        doc = read_json(path)
+        if doc is None:
+            continue
+        try:
+            out[expt] = FrontierRun.from_json(doc, source=str(path))
+        except (KeyError, IndexError, TypeError, ValueError) as err:
+            log.warning("cannot read the front of %s: %s", path, err)
+    return out
+
+
 # --------------------------------------------------------------------- reproduce run
 @dataclass
 class Results:
@@ -105,6 +131,7 @@ class Results:
     stability: dict[str, dict | None]
     provenance: dict | None
     traces: dict[str, dict] = field(default_factory=dict)
+    fronts: dict[str, FrontierRun] = field(default_factory=dict)
 
 
 def load_results(reproduce_dir: str | Path) -> Results:
@@ -115,7 +142,8 @@ def load_results(reproduce_dir: str | Path) -> Results:
     Results
         ``experiments`` maps every experiment of :data:`valve_torchrl.paper.EXPERIMENTS` to its
         ``metrics.json`` content; ``traces`` maps each trace the findings use
-        (:data:`valve_torchrl.analysis.findings.TRACES`) to its ``trace_summary``.
+        (:data:`valve_torchrl.analysis.findings.TRACES`) to its ``trace_summary``; ``fronts``
+        the frontier runs found under ``frontier/`` (:func:`load_fronts`).
     """
     root = Path(reproduce_dir)
     res = Results(
@@ -124,6 +152,7 @@ def load_results(reproduce_dir: str | Path) -> Results:
         experiments={e.name: read_json(root / "eval" / e.name / "metrics.json") for e in EXPERIMENTS},
         stability={c: read_json(root / "stability" / c / "stability.json") for c in (RL, PID)},
         provenance=read_json(root / "provenance.json"),
+        fronts=load_fronts(root / "frontier"),
     )
     for key in TRACES:
         path = root / "eval" / key / "trace.csv"
@@ -229,8 +258,10 @@ def load_seeds_study(seeds_dir: str | Path, experiments: list[str] | None = None
         ``{"experiments", "runs": [{"arm", "seed", "name", "policy", "metrics": {experiment:
         {metric: value}}}], "pid": {experiment: {metric: value}}, "stability": {name: {"arm",
         "seed", "plant_fit_percent", "gm_db", "pm_deg"}}, "missing": [{"name", "experiment",
-        "path"}]}``: what :func:`valve_torchrl.analysis.aggregate.aggregate` takes. An evaluation
-        not on disk is left out of ``metrics`` and listed under ``missing``.
+        "path"}], "fronts": {experiment: FrontierRun}}``: what
+        :func:`valve_torchrl.analysis.aggregate.aggregate` takes. An evaluation not on disk is
+        left out of ``metrics`` and listed under ``missing``; a frontier run not on disk is left
+        out of ``fronts``.
 
     Raises
     ------
@@ -274,7 +305,7 @@ def load_seeds_study(seeds_dir: str | Path, experiments: list[str] | None = None
         if doc is not None:
             stability[r.name] = {"arm": r.arm, "seed": r.seed, **_stability_margins(doc)}
     return {"experiments": experiments, "runs": out_runs, "pid": pid, "stability": stability,
-            "missing": missing}
+            "missing": missing, "fronts": load_fronts(seeds_dir / "frontier", experiments)}
 
 
 # ----------------------------------------------------------------------------- sweep
