@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 2
 .DEFAULT_GOAL := help
 .PHONY: help venv test test-all lint bench clean train curriculum sweeps tune tune-accept \
         reproduce reproduce-quick reproduce-seeds reproduce-train reproduce-eval reproduce-stability \
-        reproduce-report
+        reproduce-frontier reproduce-report reproduce-seeds-frontier
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
@@ -106,13 +106,30 @@ $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
 	$(TIMED) stability_pid -- $(BIN)/python -m valve_torchrl.stability controller=pid hydra.run.dir=$(REPRO)/stability/pid
 	touch $@
 
-reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done ## Pipeline step 4: report.md and report.html
+# The tracking-wear front (issue 13) of the experiments the report's headline reads, with the trained
+# policy overlaid: one frontier multirun into $(REPRO)/frontier/<experiment>/. An experiment that has
+# its frontier.json is skipped; one whose frontier.json predates the policy (a retrained policy) is
+# refused, as the evaluation step refuses one, and left as it is. FRONTIER_ARGS: frontier overrides.
+FRONTIER_EXPERIMENTS := expt1_constant,expt2_benchmark,expt5_arbitrary
+FRONTIER_ARGS ?=
+reproduce-frontier: $(REPRO)/frontier/.done ## Pipeline step 4: the tracking-wear front of Expt-1, 2 and 5, policy overlaid
+$(REPRO)/frontier/.done: $(REPRO)/train/policy.pt
+	todo=; for e in $(subst $(comma), ,$(FRONTIER_EXPERIMENTS)); do f=$(REPRO)/frontier/$$e/frontier.json; \
+	  if test ! -f $$f; then todo=$$todo$$e,; elif test $< -nt $$f; then \
+	    echo "$$f predates $< (a retrained policy?): move $(REPRO)/frontier/$$e away to redo it" >&2; exit 1; fi; \
+	done; \
+	test -z "$$todo" || $(TIMED) frontier -- $(BIN)/python -m valve_torchrl.frontier -m experiment=$${todo%,} \
+	  'policies=[$<]' $(FRONTIER_ARGS) hydra.sweep.dir=$(REPRO)/frontier 'hydra.sweep.subdir=$${experiment}'
+	touch $@
+
+reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done $(REPRO)/frontier/.done ## Pipeline step 5: report.md and report.html
 	$(TIMED) report -- $(BIN)/python -m valve_torchrl.report reproduce_dir=$(REPRO)
 
 # The seeds study: train both arms over SEEDS, then one evaluate multirun over SEEDS_EXPERIMENTS per
 # final policy (and one for the PID) into $(SEEDS_DIR)/eval/<arm>_s<seed>/<experiment>/, the
-# stability of each policy, and the aggregate, which reads those results from disk. Every step
-# skips what is already there, so running it again continues a killed study.
+# stability of each policy, every policy on the tracking-wear front (reproduce-seeds-frontier), and
+# the aggregate, which reads those results from disk. Every step skips what is already there, so
+# running it again continues a killed study.
 SEEDS_EXPERIMENTS ?= expt1_constant,expt2_benchmark,expt5_arbitrary
 SEEDS_EVAL_ARGS ?=
 comma := ,
@@ -133,7 +150,26 @@ reproduce-seeds: $(STAMP) ## Both arms x 5 seeds: train, evaluate, stability, th
 	  test -f $(SEEDS_DIR)/stability/$$name/stability.json || $(BIN)/python -m valve_torchrl.stability \
 	    policy=$$dir/policy.pt hydra.run.dir=$(SEEDS_DIR)/stability/$$name </dev/null || exit 1; \
 	done
+	$(MAKE) reproduce-seeds-frontier
 	$(BIN)/python -m valve_torchrl.report seeds_dir=$(SEEDS_DIR) reproduce_dir=null
+
+# Every seed's policy on the tracking-wear front of SEEDS_EXPERIMENTS (one marker per arm; the
+# aggregate's distance to the front reads the fronts): one frontier multirun into
+# $(SEEDS_DIR)/frontier/<experiment>/, with the evaluations' SEEDS_EVAL_ARGS (the front must simulate
+# what the evaluations did) and FRONTIER_ARGS. An experiment that has its frontier.json is skipped;
+# one older than a policy (a seed added or retrained) is refused: move it away to redraw it.
+reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on one frontier plot per experiment
+	set -o pipefail; policies=$$($(BIN)/python -m valve_torchrl.reporting.results training-runs $(SEEDS_DIR)/train | \
+	  while IFS=$$'\t' read -r name dir; do printf '%s/policy.pt,' "$$dir"; done); \
+	test -n "$$policies" || { echo "no finished training run under $(SEEDS_DIR)/train" >&2; exit 1; }; \
+	todo=; for e in $(subst $(comma), ,$(SEEDS_EXPERIMENTS)); do f=$(SEEDS_DIR)/frontier/$$e/frontier.json; \
+	  if test ! -f $$f; then todo=$$todo$$e,; continue; fi; \
+	  for p in $${policies//,/ }; do if test $$p -nt $$f; then \
+	    echo "$$f predates $$p (a seed added or retrained): move $(SEEDS_DIR)/frontier/$$e away to redraw it" >&2; \
+	    exit 1; fi; done; \
+	done; \
+	test -z "$$todo" || $(BIN)/python -m valve_torchrl.frontier -m experiment=$${todo%,} "policies=[$${policies%,}]" \
+	  $(SEEDS_EVAL_ARGS) $(FRONTIER_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/frontier 'hydra.sweep.subdir=$${experiment}'
 
 clean: ## Remove caches (keeps .venv and runs/)
 	rm -rf .pytest_cache .ruff_cache build *.egg-info

@@ -161,3 +161,13 @@ def test_policies_in_order():
     fr = run(policies=[{"label": f"p{i}", "iae": 1.0, "valve_travel": 1.0} for i in range(12)])
     assert [p["label"] for p in fr.policies()] == [f"p{i}" for i in range(12)]  # policy_10 after policy_9
     assert np.isfinite(fr.front.cost).all()
+
+
+def test_the_makefile_runs_the_frontier_of_the_headline_experiments():
+    from valve_torchrl.config import CONF_DIR
+
+    makefile = (CONF_DIR.parent / "Makefile").read_text()
+    (line,) = [ln for ln in makefile.splitlines() if ln.startswith("FRONTIER_EXPERIMENTS :=")]
+    assert tuple(line.split(":=")[1].strip().split(",")) == FC.EXPERIMENTS
+    (line,) = [ln for ln in makefile.splitlines() if ln.startswith("SEEDS_EXPERIMENTS ?=")]
+    assert tuple(line.split("?=")[1].strip().split(",")) == FC.EXPERIMENTS  # the seeds' fronts: the same
