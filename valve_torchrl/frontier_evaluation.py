@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
+import json
 import logging
 import math
 import time
@@ -224,9 +225,18 @@ def evaluate_single(cfg: FrontierConfig, ctrl_cfg, policy: str | None = None) ->
 
 
 # ------------------------------------------------------------------------------- the run
-def _policy_label(path: str, index: int) -> str:
+def _policy_meta(path: str, index: int) -> dict[str, Any]:
+    """A policy's label, and its training arm and seed when its training run says (the
+    ``training.json`` beside a ``policy.pt``: ``curriculum`` and ``seed``), so that the figure can
+    mark the seeds of one arm alike. Without one, the label is the file's folder and name."""
     p = Path(path)
-    return f"policy {index}: {p.parent.name}/{p.name}" if p.parent.name else f"policy {index}: {p.name}"
+    try:
+        doc = json.loads((p.parent / "training.json").read_text())
+        arm, seed = str(doc["curriculum"]), int(doc["seed"])
+    except (OSError, ValueError, KeyError, TypeError):
+        label = f"policy {index}: {p.parent.name}/{p.name}" if p.parent.name else f"policy {index}: {p.name}"
+        return {"label": label, "arm": None, "seed": None}
+    return {"label": f"{arm} s{seed}", "arm": arm, "seed": seed}
 
 
 def _write_csv(path: Path, points: list[dict[str, Any]], columns: list[str]) -> None:
@@ -292,7 +302,7 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
                                  **_metrics_rows(sm)[j]}) for j, t in enumerate(spec.simc_tau_c)]
     for i, path in enumerate(typed.policies):
         m = evaluate_single(typed, PolicyControllerConfig(name=f"policy_{i}", path=path, dt=None))
-        named[f"policy_{i}"] = {"path": path, "label": _policy_label(path, i), **placed(m)}
+        named[f"policy_{i}"] = {"path": path, **_policy_meta(path, i), **placed(m)}
 
     result = {
         "experiment": typed.experiment,

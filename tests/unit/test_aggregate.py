@@ -16,6 +16,7 @@ import pytest
 
 from valve_torchrl.analysis import aggregate as A
 from valve_torchrl.analysis import statistics as S
+from valve_torchrl.formatting import fmt_number
 from valve_torchrl.reporting import results as L
 from valve_torchrl.reporting.aggregate import (
     render_markdown,
@@ -381,3 +382,37 @@ def test_training_runs_listing_for_the_makefile(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert [ln.split("\t")[0] for ln in lines] == ["direct_s0", "graded_s0", "graded_s1"]
     assert lines[1].split("\t")[1] == str(tmp_path / "train" / "0_curriculum:graded+seed:0")
+
+
+def test_distance_to_the_front_from_disk(tmp_path):
+    """Each seed placed against a hand-made frontier.json of Expt-2 (values computed here)."""
+    seeds_study(tmp_path, STUDY)
+    # Front members at travel 1, 10, 100 with IAE 8, 4, 2, and one dominated member; its PID is
+    # the study's PID (IAE 60 at travel 1), so the two runs simulated the same experiment.
+    pts = [{"iae": c, "valve_travel": w} for c, w in ((8.0, 1.0), (4.0, 10.0), (2.0, 100.0), (9.0, 5.0))]
+    f = tmp_path / "frontier" / "expt2_benchmark"
+    f.mkdir(parents=True)
+    (f / "frontier.json").write_text(json.dumps({"experiment": "expt2_benchmark", "points": pts,
+                                                 "front_travel": [0, 1, 2],
+                                                 "named": {"pid": {"iae": 60.0, "valve_travel": 1.0}}}))
+    (f / "frontier.png").write_bytes(b"\x89PNG")
+    paths = write_seeds_aggregate(tmp_path)
+    front = json.loads(paths["json"].read_text())["front"]
+
+    def ratio(iae):  # the seeds' travel is 2 x IAE; the front's IAE there, linear in log10(travel)
+        return iae / (8.0 - 4.0 * math.log10(2 * iae))
+
+    graded = front["arms"]["graded"]["expt2_benchmark"]
+    assert graded["iae_ratio"]["values"] == pytest.approx([ratio(3.0), ratio(5.0)])  # 0.614 and 1.25
+    assert graded["iae_ratio"]["median"] == pytest.approx((ratio(3.0) + ratio(5.0)) / 2)
+    assert graded["beyond"] == {"count": 1, "n": 2}
+    direct = front["arms"]["direct"]["expt2_benchmark"]
+    assert direct["iae_ratio"]["values"] == pytest.approx([ratio(4.0)]) and direct["beyond"] == {"count": 1, "n": 1}
+    # IAE 5 at travel 10: the front reaches IAE 5 a quarter of the way from travel 1 to 10 (log10).
+    assert graded["travel_ratio"]["values"][1] == pytest.approx(10.0 / 10 ** 0.75)
+    assert front["experiments"]["expt1_constant"]["status"] == "no frontier run"
+    md = paths["md"].read_text()
+    assert "## Distance to the tracking-wear front" in md
+    assert f"| expt2_benchmark | graded | {fmt_number(graded['iae_ratio']['median'])} [" in md and "| 1/2 |" in md
+    assert "![expt2_benchmark: every seed against the front](../frontier/expt2_benchmark/frontier.png)" in md
+    assert "- `expt1_constant`: no frontier run" in md

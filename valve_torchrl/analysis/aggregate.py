@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from valve_torchrl.analysis.front_comparison import seeds_front_distances
 from valve_torchrl.analysis.statistics import (
     BOOTSTRAP_METHOD,
     BOOTSTRAP_RESAMPLES,
@@ -98,8 +99,8 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
         Loaded results (:func:`valve_torchrl.reporting.results.load_seeds_study`):
         ``{"experiments": [...], "runs": [{"arm", "seed", "name", "metrics": {experiment:
         {metric: value}}}], "pid": {experiment: {metric: value}}}``, optionally ``"stability"``
-        (``{name: {"arm", "seed", "plant_fit_percent", "gm_db", "pm_deg"}}``) and ``"missing"``
-        (evaluations not found, passed through).
+        (``{name: {"arm", "seed", "plant_fit_percent", "gm_db", "pm_deg"}}``), ``"missing"``
+        (evaluations not found, passed through) and ``"fronts"`` (``{experiment: FrontierRun}``).
     reps : int, optional
         Bootstrap replications of the rliable intervals.
 
@@ -116,7 +117,9 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
         metric of :data:`FEW_SEED_METRICS` and experiment (then :data:`ALL_EXPERIMENTS`),
         :func:`improvement_probability` plus ``a``, ``b``, ``experiment``, ``metric``;
         ``stability``: ``{arm: {"n", <key>: value_range(...)}}``; ``missing``; and the settings
-        of both bootstraps (``bootstrap``, ``rliable``).
+        of both bootstraps (``bootstrap``, ``rliable``); ``front``: each seed's distance to the
+        tracking-wear front where ``results["fronts"]`` has the experiment's frontier run
+        (:func:`~valve_torchrl.analysis.front_comparison.seeds_front_distances`).
     """
     experiments = list(results.get("experiments") or [])
     pid = results.get("pid") or {}
@@ -170,6 +173,7 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
     return {"experiments": experiments, "metrics": list(AGG_METRICS), "arms": arms, "pid": pid,
             "differences": diffs, "improvement": improvement, "stability": stab,
             "missing": list(results.get("missing") or []),
+            "front": seeds_front_distances(results.get("runs", []), experiments, results.get("fronts") or {}, pid),
             "bootstrap": {"confidence": CONFIDENCE, "n_resamples": BOOTSTRAP_RESAMPLES,
                           "method": BOOTSTRAP_METHOD, "random_state": BOOTSTRAP_SEED},
             "rliable": {"confidence": CONFIDENCE, "reps": reps, "method": RLIABLE_METHOD,

@@ -5,7 +5,8 @@
 (:func:`valve_torchrl.analysis.aggregate.aggregate`) and writes the summary as JSON and as
 Markdown. The report embeds the same sections one heading level down, from the JSON
 (:func:`render_sections`), so the two never drift apart. Each section is one function of
-:data:`SECTIONS`; a new one (issue 13's distance to the tracking-wear front, say) is one entry.
+:data:`SECTIONS`; a new one is one entry (issue 13's distance to the tracking-wear front is
+``_front``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from valve_torchrl.analysis.aggregate import ALL_EXPERIMENTS, ARM_PAIRS, aggrega
 from valve_torchrl.formatting import fmt_number
 from valve_torchrl.io import atomic_write_json, atomic_write_text
 from valve_torchrl.reporting.results import load_seeds_study
-from valve_torchrl.reporting.tables import ci_cell, heading, iqr_cell, markdown_table, range_cell
+from valve_torchrl.reporting.tables import ci_cell, figure, heading, iqr_cell, markdown_table, range_cell
 
 log = logging.getLogger(__name__)
 
@@ -35,13 +36,13 @@ def _label(metric: str) -> str:
     return METRIC_LABELS.get(metric, metric)
 
 
-def _intro(agg: Mapping[str, Any], level: int) -> list[str]:
+def _intro(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
     return ["Each final policy of the seeds study on the nominal plant, beside the PID. Cells: "
             "median [25th, 75th percentile] over seeds; \"beats PID\": seeds with a lower IAE "
             "than the PID's.", ""]
 
 
-def _experiment_tables(agg: Mapping[str, Any], level: int) -> list[str]:
+def _experiment_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
     lines = []
     for expt in agg["experiments"]:
         lines += heading(level, f"`{expt}`")
@@ -57,7 +58,7 @@ def _experiment_tables(agg: Mapping[str, Any], level: int) -> list[str]:
     return lines
 
 
-def _differences(agg: Mapping[str, Any], level: int) -> list[str]:
+def _differences(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
     b = agg["bootstrap"]
     lines = heading(level, "Arm differences") + [
         f"Median IAE of arm a minus arm b, {b['confidence']:.0%} bootstrap interval "
@@ -74,7 +75,7 @@ def _differences(agg: Mapping[str, Any], level: int) -> list[str]:
           fmt_number(d["excludes_zero"])] for d in agg["differences"]])
 
 
-def _few_seed(agg: Mapping[str, Any], level: int) -> list[str]:
+def _few_seed(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
     r = agg.get("rliable")
     if not r:  # an aggregate.json from before the few-seed statistics
         return []
@@ -116,7 +117,7 @@ def _few_seed(agg: Mapping[str, Any], level: int) -> list[str]:
                                   rows)
 
 
-def _missing(agg: Mapping[str, Any], level: int) -> list[str]:
+def _missing(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
     miss = agg.get("missing") or []
     if not miss:
         return []
@@ -126,7 +127,7 @@ def _missing(agg: Mapping[str, Any], level: int) -> list[str]:
         f"- `{m['name']}` on `{m['experiment']}` (`{m['path']}`)" for m in miss] + [""]
 
 
-def _stability(agg: Mapping[str, Any], level: int) -> list[str]:
+def _stability(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
     lines = heading(level, "Stability across seeds")
     if not agg["stability"]:
         return lines + ["*No `stability/<arm>_s<seed>/stability.json` found.*", ""]
@@ -137,20 +138,60 @@ def _stability(agg: Mapping[str, Any], level: int) -> list[str]:
          for arm, s in agg["stability"].items()])
 
 
-#: The sections of the aggregate, in order; each ``(aggregate, heading level) -> lines``.
-SECTIONS: tuple[Callable[[Mapping[str, Any], int], list[str]], ...] = (
-    _intro, _experiment_tables, _differences, _few_seed, _missing, _stability,
+def _front(agg: Mapping[str, Any], level: int, md_dir: Path | None = None) -> list[str]:
+    front = agg.get("front")
+    if not front:  # an aggregate.json from before the tracking-wear front
+        return []
+    lines = heading(level, "Distance to the tracking-wear front") + [
+        "Each seed's evaluation placed against the front of `frontier/<experiment>/frontier.json` (the "
+        "best IAE a PI of the frontier grid reaches at each valve travel; `make reproduce-seeds` runs it "
+        "with every seed's policy overlaid, one marker per arm). Cells: median [25th, 75th percentile] "
+        "over seeds of RL's IAE over the front's IAE at RL's valve travel (below 1: better than every "
+        "PI at equal travel), and of RL's valve travel over the travel the front needs for RL's IAE "
+        "(above 1: RL moves the valve further for the same tracking). \"beyond the front\": seeds with an "
+        "IAE ratio below 1 (the Findings ask for 5 % more).", ""]
+    rows, notes = [], []
+    for expt, e in front["experiments"].items():
+        if e["status"] is not None:
+            notes.append(f"- `{expt}`: {e['status']}")
+            continue
+        if e["consistency"] != "checked":
+            notes.append(f"- `{expt}`: compared {e['consistency']}")
+        for arm, per in front["arms"].items():
+            d = per.get(expt)
+            if d is None:
+                continue
+            rows.append([expt, arm, iqr_cell(d["iae_ratio"]), iqr_cell(d["travel_ratio"]),
+                         f"{d['beyond']['count']}/{d['beyond']['n']}"])
+            notes += [f"- `{expt}`, `{x['name']}`: not placed ({x['reason']})" for x in d["not_placed"]]
+    if rows:
+        lines += markdown_table(["experiment", "arm", "IAE / front's IAE at equal travel",
+                                 "travel / front's travel at equal IAE", "beyond the front"], rows)
+    if notes:
+        lines += ["Not placed:", "", *notes, ""]
+    for expt, e in front["experiments"].items():
+        if md_dir is not None and e.get("source"):
+            lines += figure(Path(e["source"]).with_name("frontier.png"), f"{expt}: every seed against the front",
+                            md_dir)
+    return lines
+
+
+#: The sections of the aggregate, in order; each ``(aggregate, heading level, md_dir) -> lines``
+#: (``md_dir``: the folder of the Markdown file, for figure links; None: no figures).
+SECTIONS: tuple[Callable[[Mapping[str, Any], int, Path | None], list[str]], ...] = (
+    _intro, _experiment_tables, _differences, _few_seed, _front, _missing, _stability,
 )
 
 
-def render_sections(agg: Mapping[str, Any], level: int = 2) -> list[str]:
-    """The aggregate's sections as Markdown lines, their headings at `level` (1 is ``#``)."""
-    return [line for section in SECTIONS for line in section(agg, level)]
+def render_sections(agg: Mapping[str, Any], level: int = 2, md_dir: Path | None = None) -> list[str]:
+    """The aggregate's sections as Markdown lines, their headings at `level` (1 is ``#``); figure
+    links relative to `md_dir` (None: no figures)."""
+    return [line for section in SECTIONS for line in section(agg, level, md_dir)]
 
 
-def render_markdown(agg: Mapping[str, Any]) -> str:
+def render_markdown(agg: Mapping[str, Any], md_dir: Path | None = None) -> str:
     """``aggregate.md``: a title, then :func:`render_sections` at level 2."""
-    return "\n".join(heading(1, TITLE) + render_sections(agg, 2)).rstrip() + "\n"
+    return "\n".join(heading(1, TITLE) + render_sections(agg, 2, md_dir)).rstrip() + "\n"
 
 
 def write_aggregate(agg: Mapping[str, Any], out_dir: str | Path) -> tuple[Path, Path]:
@@ -158,7 +199,7 @@ def write_aggregate(agg: Mapping[str, Any], out_dir: str | Path) -> tuple[Path, 
     out_dir = Path(out_dir)
     js, md = out_dir / "aggregate.json", out_dir / "aggregate.md"
     atomic_write_json(js, agg)
-    atomic_write_text(md, render_markdown(agg))
+    atomic_write_text(md, render_markdown(agg, out_dir))
     return js, md
 
 

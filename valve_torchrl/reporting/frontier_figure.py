@@ -3,7 +3,10 @@
 Two panels: IAE against valve travel (log axis) and IAE against valve reversals. Every member is a
 faint dot, the front a line through its non-dominated members, and the named controllers are
 overlaid: the paper's PID, Capaci, the SIMC family (a line of markers labelled with tau_c), and
-each policy with a marker of its own.
+the policies. Policies whose training run names its arm (``arm``, ``seed`` in ``frontier.json``,
+from the ``training.json`` beside the policy) share one marker and colour per arm, one legend
+entry per arm, so that a seeds study shows each arm as a cloud; any other policy has a marker of
+its own.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_frontier"]
+__all__ = ["ARM_COLORS", "POLICY_MARKERS", "plot_frontier", "policy_styles"]
 
 NAMED_STYLE = {  # controller option -> (marker, colour)
     "pid": ("s", "tab:orange"),
@@ -29,6 +32,30 @@ NAMED_STYLE = {  # controller option -> (marker, colour)
     "open_loop": ("x", "tab:gray"),
 }
 POLICY_MARKERS = ("*", "P", "X", "h", "p", "8", "H", "d")
+ARM_COLORS = ("tab:blue", "tab:red", "tab:cyan", "tab:brown", "tab:pink", "tab:olive")
+
+
+def policy_styles(policies: list[dict]) -> list[tuple[str, str, str | None]]:
+    """``(marker, colour, legend label or None)`` per policy, in order.
+
+    Policies with an ``arm`` share that arm's marker and colour (arms in order of appearance), and
+    only the arm's first policy carries the legend label (``<arm> (<n> seeds)``); policies without
+    an arm take the next marker each, in the policies' blue, labelled alone.
+    """
+    arms = list(dict.fromkeys(m["arm"] for m in policies if m.get("arm")))
+    counts = {a: sum(m.get("arm") == a for m in policies) for a in arms}
+    out, seen, k = [], set(), len(arms)
+    for j, m in enumerate(policies):
+        arm = m.get("arm")
+        if arm:
+            i = arms.index(arm)
+            label = None if arm in seen else f"{arm} ({counts[arm]} seed{'s' if counts[arm] > 1 else ''})"
+            seen.add(arm)
+            out.append((POLICY_MARKERS[i % len(POLICY_MARKERS)], ARM_COLORS[i % len(ARM_COLORS)], label))
+        else:
+            out.append((POLICY_MARKERS[k % len(POLICY_MARKERS)], "tab:blue", m.get("label", f"policy {j}")))
+            k += 1
+    return out
 
 
 def _panel(ax, data: dict, wear: str, front_key: str, log_x: bool) -> None:
@@ -40,6 +67,12 @@ def _panel(ax, data: dict, wear: str, front_key: str, log_x: bool) -> None:
     idx = [i for i in data[front_key] if shown[i]]
     ax.plot(w[idx], iae[idx], "-", color="k", lw=1.6, marker=".", ms=4, label="front")
     named = data["named"]
+    if idx and wear == "valve_travel":
+        # Past its largest travel the front's IAE holds (analysis.frontier.interpolate: more travel
+        # allowed cannot make the best IAE worse): drawn dotted out to the farthest point shown.
+        far = max([float(w[shown].max()), *(float(m[wear]) for k, m in named.items() if k != "simc")])
+        if far > w[idx[-1]]:
+            ax.plot([w[idx[-1]], far], [iae[idx[-1]]] * 2, ":", color="k", lw=1.2, label="front, held")
     for name, m in named.items():
         if name == "simc" or name.startswith("policy_"):
             continue
@@ -52,10 +85,11 @@ def _panel(ax, data: dict, wear: str, front_key: str, log_x: bool) -> None:
         for m in s:
             ax.annotate(f"{m['tau_c']:g}", (m[wear], m["iae"]), fontsize=6, color="tab:purple",
                         xytext=(3, 3), textcoords="offset points")
-    policies = [m for k, m in named.items() if k.startswith("policy_")]
-    for j, m in enumerate(policies):
-        ax.plot(m[wear], m["iae"], POLICY_MARKERS[j % len(POLICY_MARKERS)], color="tab:blue", ms=11,
-                mec="k", ls="none", label=m.get("label", f"policy {j}"))
+    keys = sorted((k for k in named if k.startswith("policy_")), key=lambda k: int(k.split("_")[1]))
+    policies = [named[k] for k in keys]
+    for m, (marker, color, label) in zip(policies, policy_styles(policies), strict=True):
+        ax.plot(m[wear], m["iae"], marker, color=color, ms=11, mec="k", ls="none", alpha=0.85,
+                label=label if label is not None else "_nolegend_")
     if log_x:
         ax.set_xscale("log")
     else:
