@@ -13,7 +13,8 @@ def test_policies_of_one_arm_share_a_marker_and_one_legend_entry():
     graded = [styles[i] for i in (0, 2, 4)]
     assert {s[:2] for s in graded} == {(POLICY_MARKERS[0], ARM_COLORS[0])}
     assert [s[2] for s in graded] == ["graded (3 seeds)", None, None]  # one legend entry per arm
-    assert styles[1] == (POLICY_MARKERS[1], ARM_COLORS[1], "direct (1 seed)")
+    assert styles[1] == (POLICY_MARKERS[1], ARM_COLORS[1], "direct")  # an arm's only policy: its own label
+    assert policy_styles([{"arm": "graded", "label": "graded s0"}])[0][2] == "graded s0"
     # Policies without an arm: a marker each, after the arms', labelled alone.
     assert styles[3] == (POLICY_MARKERS[2], "tab:blue", "policy 3: x/policy.pt")
     assert styles[5] == (POLICY_MARKERS[3], "tab:blue", "policy 5: y/policy.pt")

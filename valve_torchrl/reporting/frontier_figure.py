@@ -39,7 +39,8 @@ def policy_styles(policies: list[dict]) -> list[tuple[str, str, str | None]]:
     """``(marker, colour, legend label or None)`` per policy, in order.
 
     Policies with an ``arm`` share that arm's marker and colour (arms in order of appearance), and
-    only the arm's first policy carries the legend label (``<arm> (<n> seeds)``); policies without
+    only the arm's first policy carries the legend label (``<arm> (<n> seeds)``, or the policy's own
+    label when it is the arm's only one); policies without
     an arm take the next marker each, in the policies' blue, labelled alone.
     """
     arms = list(dict.fromkeys(m["arm"] for m in policies if m.get("arm")))
@@ -49,7 +50,8 @@ def policy_styles(policies: list[dict]) -> list[tuple[str, str, str | None]]:
         arm = m.get("arm")
         if arm:
             i = arms.index(arm)
-            label = None if arm in seen else f"{arm} ({counts[arm]} seed{'s' if counts[arm] > 1 else ''})"
+            label = (None if arm in seen else f"{arm} ({counts[arm]} seeds)" if counts[arm] > 1
+                     else m.get("label") or arm)
             seen.add(arm)
             out.append((POLICY_MARKERS[i % len(POLICY_MARKERS)], ARM_COLORS[i % len(ARM_COLORS)], label))
         else:
