@@ -3,7 +3,12 @@
 import json
 
 from valve_torchrl.frontier_evaluation import _policy_meta
-from valve_torchrl.reporting.frontier_figure import ARM_COLORS, POLICY_MARKERS, plot_frontier, policy_styles
+from valve_torchrl.reporting.frontier_figure import (
+    ARM_COLORS,
+    POLICY_MARKERS,
+    plot_frontier,
+    policy_styles,
+)
 
 
 def test_policies_of_one_arm_share_a_marker_and_one_legend_entry():

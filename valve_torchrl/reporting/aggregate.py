@@ -20,7 +20,14 @@ from valve_torchrl.analysis.aggregate import ALL_EXPERIMENTS, ARM_PAIRS, aggrega
 from valve_torchrl.formatting import fmt_number
 from valve_torchrl.io import atomic_write_json, atomic_write_text
 from valve_torchrl.reporting.results import load_seeds_study
-from valve_torchrl.reporting.tables import ci_cell, figure, heading, iqr_cell, markdown_table, range_cell
+from valve_torchrl.reporting.tables import (
+    ci_cell,
+    figure,
+    heading,
+    iqr_cell,
+    markdown_table,
+    range_cell,
+)
 
 log = logging.getLogger(__name__)
 
