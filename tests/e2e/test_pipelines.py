@@ -32,13 +32,27 @@ def make(target, tmp_path, *args, **kw):
     return run(["make", target, f"BIN={Path(sys.executable).parent}", f"STAMP={stamp}", *args], **kw)
 
 
+# The frontier step at a 3 x 2 PI grid (the default 32 x 32 takes about 15 s per experiment).
+TINY_FRONTIER = ("FRONTIER_ARGS=frontier.grid.Kp=[0.05,0.5,5.0] frontier.grid.Ki=[0.001,0.01] "
+                 "frontier.simc_tau_c=[20.0] frontier.named=[pid]")
+
+
 def test_quick_reproduce_pipeline_writes_a_complete_report(tmp_path):
     repro = tmp_path / "reproduce"
     make("reproduce-report", tmp_path, f"REPRO={repro}", "SCALE=0.002",
-         "TRAIN_ARGS=agent.compile=false env.num_envs=10", timeout=1800)
+         "TRAIN_ARGS=agent.compile=false env.num_envs=10", TINY_FRONTIER, timeout=1800)
     md = (repro / "report.md").read_text()
-    for heading in ("Results beside the paper", "Graded Learning", "Stability", "Findings", "Provenance"):
+    for heading in ("Headline", "Results beside the paper", "Graded Learning", "Stability", "Findings",
+                    "Provenance"):
         assert heading in md, heading
+    # The frontier step: the headline's experiments, each with the trained policy overlaid.
+    for expt in ("expt1_constant", "expt2_benchmark", "expt5_arbitrary"):
+        doc = json.loads((repro / "frontier" / expt / "frontier.json").read_text())
+        assert doc["n_members"] == 6 and doc["named"]["policy_0"]["path"] == str(repro / "train" / "policy.pt")
+        assert doc["named"]["policy_0"]["label"] == "graded s0"
+        assert f"frontier/{expt}/frontier.png" in md
+    assert "### RL against the best PI at equal valve travel" in md
+    assert "Expt-2: RL tracks better than the best PI at equal valve travel" in md
     for expt in ("expt1_constant", "expt1_doe", "expt2_benchmark", "expt3a_noise_reference",
                  "expt3b_noise_plant_input", "expt3c_noise_plant_output", "expt4_vibration",
                  "expt5_arbitrary", "expt6_perturbation"):
@@ -50,13 +64,14 @@ def test_quick_reproduce_pipeline_writes_a_complete_report(tmp_path):
     html = (repro / "report.html").read_text()
     assert "data:image/png;base64," in html
     prov = (repro / "provenance.json").read_text()
-    assert '"train"' in prov and '"evaluate"' in prov
+    assert '"train"' in prov and '"evaluate"' in prov and '"frontier"' in prov
 
 
 def test_seeds_pipeline_trains_evaluates_and_aggregates_from_disk(tmp_path):
     seeds = tmp_path / "seeds"
     args = [f"SEEDS_DIR={seeds}", "SEEDS=0", "SEEDS_EVAL_ARGS=sim.duration=200",
-            "TRAIN_ARGS=curriculum.budget_scale=0.002 agent.compile=false env.num_envs=10 logger=none"]
+            "TRAIN_ARGS=curriculum.budget_scale=0.002 agent.compile=false env.num_envs=10 logger=none",
+            TINY_FRONTIER]
     make("reproduce-seeds", tmp_path, *args, timeout=1800)
     assert len(list((seeds / "train").glob("*/training.json"))) == 2  # both arms, joblib
     # The evaluate multiruns: each policy and the PID on each experiment, as files on disk.
@@ -73,10 +88,22 @@ def test_seeds_pipeline_trains_evaluates_and_aggregates_from_disk(tmp_path):
     assert agg["arms"]["graded"]["experiments"]["expt2_benchmark"]["metrics"]["iae"]["values"] == [iae]
     table = (seeds / "aggregate" / "aggregate.md").read_text()
     assert "graded" in table and "direct" in table and "Probability of improvement" in table
+    # Every seed's policy on one frontier plot per experiment, simulated as the evaluations were
+    # (SEEDS_EVAL_ARGS), so that each seed is placed against the front.
+    for expt in expts:
+        doc = json.loads((seeds / "frontier" / expt / "frontier.json").read_text())
+        assert doc["sim"]["duration"] == 200.0
+        assert sorted(m["label"] for k, m in doc["named"].items() if k.startswith("policy_")) == ["direct s0",
+                                                                                                "graded s0"]
+        assert agg["front"]["experiments"][expt]["consistency"] == "checked"
+        placed = agg["front"]["arms"]["graded"][expt]
+        assert placed["beyond"]["n"] + len(placed["not_placed"]) == 1
+    assert "Distance to the tracking-wear front" in table and "frontier/expt2_benchmark/frontier.png" in table
     # Again: every step finds its results and skips (nothing on disk is touched), the aggregate is rebuilt.
-    stamps = {p: p.stat().st_mtime_ns for p in (seeds / "eval").rglob("metrics.json")}
+    results = [*(seeds / "eval").rglob("metrics.json"), *(seeds / "frontier").rglob("frontier.json")]
+    stamps = {p: p.stat().st_mtime_ns for p in results}
     make("reproduce-seeds", tmp_path, *args, timeout=600)
-    assert {p: p.stat().st_mtime_ns for p in (seeds / "eval").rglob("metrics.json")} == stamps
+    assert {p: p.stat().st_mtime_ns for p in results} == stamps
     # The report app alone builds the aggregate from what is on disk.
     (seeds / "aggregate" / "aggregate.json").unlink()
     run([sys.executable, "-m", "valve_torchrl.report", f"seeds_dir={seeds}", "reproduce_dir=null"], timeout=600)

@@ -54,6 +54,16 @@ def test_resume_in_stage_two_matches_an_uninterrupted_run(app_cfg, tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
+def test_resuming_a_finished_curriculum_leaves_its_policy_untouched(app_cfg, tmp_path):
+    # What was computed from policy.pt (a frontier, an evaluation) must stay newer than it, so that
+    # the pipelines' "older than the policy" checks hold after a rerun of a finished study.
+    run_training(app_cfg("train", TWO), tmp_path)
+    policy = tmp_path / "policy.pt"
+    before = (policy.stat().st_mtime_ns, policy.read_bytes())
+    run_training(app_cfg("train", [*TWO, "resume=true"]), tmp_path)
+    assert (policy.stat().st_mtime_ns, policy.read_bytes()) == before
+
+
 def test_promotion_rule_on_a_stubbed_return_sequence():
     rets = [float(i) for i in range(100)]  # mean of the last 50 at episode n is n - 25.5
     assert _promotion(rets[:49], 10.0, 50) is None  # not before the window is full

@@ -20,6 +20,7 @@ every stage.
 
 from __future__ import annotations
 
+import filecmp
 import importlib
 import logging
 import math
@@ -121,7 +122,11 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
                                   "validation": res.validation})
         prev_ckpt = stage_dir / "checkpoint.pt"
     if not single:
-        shutil.copyfile(prev_ckpt.parent / "policy.pt", out_dir / "policy.pt")
+        final, exported = prev_ckpt.parent / "policy.pt", out_dir / "policy.pt"
+        # A resumed, finished run leaves an unchanged policy.pt untouched: what was computed from it
+        # (a frontier, an evaluation) stays newer than it, and make's and the pipelines' checks hold.
+        if not exported.exists() or not filecmp.cmp(final, exported, shallow=False):
+            shutil.copyfile(final, exported)
         from valve_torchrl.reporting.figures import plot_learning_curves
 
         plot_learning_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
