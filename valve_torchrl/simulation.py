@@ -51,8 +51,10 @@ def resolve_device(name: str) -> torch.device:
 
 
 def make_plant(plant: PlantConfig, valve: ValveConfig, h: float, batch: int = 1, device="cpu") -> Plant:
-    """The batched plant of a config (every batch element alike)."""
-    return Plant.build(plant.kind, plant.k, plant.T, plant.L, valve.fS, valve.fD, h, batch, device=device)
+    """The batched plant of a config (every batch element alike), its valve as ``valve.clip`` and
+    ``valve.boundary`` read it."""
+    return Plant.build(plant.kind, plant.k, plant.T, plant.L, valve.fS, valve.fD, h, batch, device=device,
+                       clip=valve.clip, boundary=valve.boundary)
 
 
 def make_reference(ref: ReferenceConfig) -> Waveform:

@@ -5,10 +5,12 @@ analysis all advance the loop through ``LoopEngine.run``.
 
 One simulator step ``n`` (``t = n h``) does, in order:
 
-1. ``y_meas[n] = C z[n] + d_out[n]``, the flow the controller sees (``z`` is the process state);
+1. ``y_meas[n] = C z[n] + d_out[n]``, the flow the controller sees (``z`` is the process state;
+   after ``reset_biased``, ``C z[n] + bias``: the author's Simulink reset, README "Two readings");
 2. at the controller's sample instants, ``u[n] = controller(r_seen[n], y_meas[n])``, else the
    previous ``u`` is held;
-3. ``x[n] = stiction(x[n-1], u[n] + d_in[n])``;
+3. ``x[n] = stiction(x[n-1], u[n] + d_in[n])`` (``plant.valve``, with the plant's ``clip`` and
+   ``boundary`` readings);
 4. ``z[n+1] = Phi z[n] + Gamma0 x[n-m] + Gamma1 x[n-m-1]``, the exact ZOH process update.
 
 **Why chunks.** With a sticky valve, ``x`` is constant for long stretches, and while it is, the
@@ -50,7 +52,7 @@ from valve_torchrl.plant.lti import (
     lti_scan,
 )
 from valve_torchrl.plant.process import process_model
-from valve_torchrl.plant.valve import slips, stiction_step
+from valve_torchrl.plant.valve import BOUNDARIES, slips, stiction_step
 
 __all__ = ["Controller", "LoopEngine", "LoopRecord", "Plant", "steps_per"]
 
@@ -77,18 +79,31 @@ class Plant:
         Exact ZOH process from valve position (%) to flow, ``Gamma`` shape ``(B, n)``.
     f_s, f_d : torch.Tensor
         Static and dynamic friction, %, shape ``(B,)``.
+    clip : bool
+        Whether the valve clips command and position to its travel [0, 100] % (``valve.clip``).
+    boundary : str
+        What the valve does at exactly ``|u - x| == fS``: ``"stick"`` or ``"zero"``
+        (``valve.boundary``; ``plant.valve`` has both readings).
     """
 
     process: DiscreteLTI
     f_s: torch.Tensor
     f_d: torch.Tensor
+    clip: bool = True
+    boundary: str = "stick"
 
     @staticmethod
     def build(
         kind: str, k, T: float, L, f_s, f_d, h: float, batch: int,
         dtype: torch.dtype = torch.float64, device: torch.device | str | None = None,
+        *, clip: bool = True, boundary: str = "stick",
     ) -> Plant:
-        """Discretise a process kind; ``k``, ``L``, ``f_s`` and ``f_d`` are scalars or ``(batch,)``."""
+        """Discretise a process kind; ``k``, ``L``, ``f_s`` and ``f_d`` are scalars or ``(batch,)``.
+
+        ``clip`` and ``boundary`` are the valve model's readings (``plant.valve.stiction_step``).
+        """
+        if boundary not in BOUNDARIES:
+            raise ValueError(f"valve.boundary must be one of {list(BOUNDARIES)}, got {boundary!r}")
         model, uses_k_and_L = process_model(kind, T)
 
         def per_env(v):
@@ -101,6 +116,8 @@ class Plant:
             process=process,
             f_s=per_env(f_s).to(dtype=dtype, device=device),
             f_d=per_env(f_d).to(dtype=dtype, device=device),
+            clip=bool(clip),
+            boundary=boundary,
         )
 
     @property
@@ -180,6 +197,10 @@ class LoopEngine:
                  whole_periods: bool = True):
         self.plant, self.controller, self.h = plant, controller, float(h)
         self.every = steps_per(controller.dt, h)
+        # In the hold of a sampled command the valve cannot slip, unless it may jump to 0 at the
+        # boundary (valve.boundary=zero): then every step of the hold is checked (general chunks).
+        self._hold_sticks = plant.boundary == "stick"
+        self._valve = {"clip": plant.clip, "boundary": plant.boundary}
         proc = plant.process
         self.dtype, self.device = proc.Phi.dtype, proc.Phi.device
         self.max_chunk = 1 if controller.sequential and self.every == 1 else int(max_chunk)
@@ -200,7 +221,7 @@ class LoopEngine:
             self.pre_powers = ScanPowers(pre.Phi, self.max_chunk)
         else:
             self.pre_Gamma = None
-        use_periods = (whole_periods and not controller.sequential
+        use_periods = (whole_periods and not controller.sequential and self._hold_sticks
                        and 1 < self.every <= min(self.MAX_PERIOD, self.max_chunk))  # the maps need Phi^every
         self._period = None
         if use_periods:
@@ -214,6 +235,8 @@ class LoopEngine:
         self.ptr = 0  # ring position of x[n]; x[n-i] is at (ptr - i) % hist_len
         self.c = torch.zeros(B, 0, dtype=self.dtype, device=self.device)
         self.u = torch.zeros(B, dtype=self.dtype, device=self.device)
+        # Output bias added to the process output (``reset_biased``); None: no bias, no extra op.
+        self.y_bias: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ state
     def reset(self, y0: torch.Tensor, r0: torch.Tensor, mask: torch.Tensor | None = None) -> None:
@@ -227,6 +250,33 @@ class LoopEngine:
         x0 = y0 / self.plant.dc_gain()
         z0 = self.plant.process.steady_state(x0)
         c0 = self.controller.initial_state(r0, y0, x0).to(self.dtype)
+        if self.y_bias is not None:  # a loop reset at rest carries no output bias
+            self.y_bias = torch.zeros_like(self.y_bias) if mask is None else torch.where(mask, 0.0, self.y_bias)
+        self._set_state(x0, z0, c0, mask)
+
+    def reset_biased(self, bias: torch.Tensor, r0: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Start (the masked part of) the loop from a zero state under a constant output bias.
+
+        The author's Simulink reset (``reading=author_code``, ``env.reset=output_bias``): the
+        flow is ``y = bias + G(s) e^{-Ls} x`` with the process, the delay line, the valve and the
+        command at 0 and the controller's pre-filter at its initial state, so at the start
+        ``y = bias``. The bias (shape ``(B,)``, flow units) stays until the next reset; the valve
+        position that holds a flow ``r`` is then ``(r - bias) / gain``, which may be negative.
+        """
+        B = self.plant.batch
+        bias = torch.as_tensor(bias, dtype=self.dtype, device=self.device).expand(B)
+        r0 = torch.as_tensor(r0, dtype=self.dtype, device=self.device).expand(B)
+        zero = torch.zeros(B, dtype=self.dtype, device=self.device)
+        z0 = torch.zeros(B, self.plant.process.order, dtype=self.dtype, device=self.device)
+        c0 = self.controller.initial_state(r0, bias, zero).to(self.dtype)
+        if mask is None or self.y_bias is None:
+            self.y_bias = bias.clone() if mask is None else torch.where(mask, bias, zero)
+        else:
+            self.y_bias = torch.where(mask, bias, self.y_bias)
+        self._set_state(zero, z0, c0, mask)
+
+    def _set_state(self, x0: torch.Tensor, z0: torch.Tensor, c0: torch.Tensor, mask: torch.Tensor | None) -> None:
+        """Valve ``x0`` (the delay line filled with it), process ``z0``, pre-filter ``c0``, command ``x0``."""
         if self._lazy:
             self._age = torch.zeros_like(self._age) if mask is None else torch.where(mask, 0, self._age)
         if mask is None:
@@ -244,7 +294,8 @@ class LoopEngine:
 
     def y_now(self) -> torch.Tensor:
         """Process output at the current step (before output disturbances), shape ``(B,)``."""
-        return self.z @ self.plant.process.C
+        y = self.z @ self.plant.process.C
+        return y if self.y_bias is None else y + self.y_bias
 
     # -------------------------------------------------------------------- run
     def run(
@@ -380,6 +431,8 @@ class LoopEngine:
         Z = lti_scan(self.proc_powers, self.z, v)  # z[n+1 .. n+K]
         Z_now = torch.cat([self.z[:, None], Z[:, :-1]], 1)  # z[n .. n+K-1]
         y_true = _apply(Z_now, self._C_col)[..., 0]
+        if self.y_bias is not None:
+            y_true = y_true + self.y_bias[:, None]
         y_meas = y_true if d_out is None else y_true + d_out
         ctrl = self.controller
 
@@ -397,7 +450,7 @@ class LoopEngine:
             u = self._outputs(C_now, r_seen, y_meas)
         # In the hold of a sampled command, with nothing added to it, the valve cannot slip: after
         # the sample instant's update, |u - x| is fD (it slipped) or at most fS (it stuck).
-        holding = self.every > 1 and self.n % self.every != 0 and d_in is None
+        holding = self.every > 1 and self.n % self.every != 0 and d_in is None and self._hold_sticks
         if holding:
             k, x_new = K - 1, self.x
             self.z = Z[:, K - 1]
@@ -407,9 +460,9 @@ class LoopEngine:
                 raise FloatingPointError(f"NaN in the loop: controller {type(ctrl).__name__} returned NaN at "
                                          f"step {bad} (t = {bad * self.h:.3f} s)")
             w = u if d_in is None else u + d_in
-            slip = slips(self.x[:, None], w, self.plant.f_s[:, None]).any(0)
+            slip = slips(self.x[:, None], w, self.plant.f_s[:, None], **self._valve).any(0)
             k = int(slip.to(torch.int8).argmax()) if bool(slip.any()) else K - 1
-            x_new = stiction_step(self.x, w[:, k], self.plant.f_s, self.plant.f_d)
+            x_new = stiction_step(self.x, w[:, k], self.plant.f_s, self.plant.f_d, **self._valve)
             # The process update of step k sees x[n+k-m]: the new position when m == 0.
             if self.m_uniform is not None:
                 xa_k = x_new if self.m_uniform == 0 else xa[:, k]
@@ -441,19 +494,22 @@ class LoopEngine:
         """
         K, maps, proc = self.every, self._period, self.plant.process
         y0 = _apply(self.z, self._C_col)[:, 0]  # flow at the instant, (B,)
+        if self.y_bias is not None:
+            y0 = y0 + self.y_bias
         y0_meas = y0 if d_out is None else y0 + d_out[:, 0]
         u = self.controller.output(self.c[:, None], r_seen[:, :1], y0_meas[:, None])[:, 0]
         if torch.isnan(u).any():
             raise FloatingPointError(f"NaN in the loop: controller {type(self.controller).__name__} returned "
                                      f"NaN at step {self.n} (t = {self.n * self.h:.3f} s)")
-        x_new = stiction_step(self.x, u, self.plant.f_s, self.plant.f_d)
+        x_new = stiction_step(self.x, u, self.plant.f_s, self.plant.f_d, **self._valve)
         seq = self._delayed_inputs(K, x_new)  # x[n+j-m-1], j = 0..K, with x = x_new from n on
         if proc.order == 1:
             v = seq[:, 1:] * proc.Gamma0 + seq[:, :K] * proc.Gamma1  # (B, K)
         else:
             v = (seq[:, 1:, None] * proc.Gamma0[:, None, :] + seq[:, :K, None] * proc.Gamma1[:, None, :]).flatten(1)
         out = torch.cat([self.z, v], 1) @ maps.process  # (B, K-1+n): y[n+1 .. n+K-1], z[n+K]
-        y_true = torch.cat([y0[:, None], out[:, : K - 1]], 1)
+        flows = out[:, : K - 1] if self.y_bias is None else out[:, : K - 1] + self.y_bias[:, None]
+        y_true = torch.cat([y0[:, None], flows], 1)
         y_meas = y_true if d_out is None else y_true + d_out
         if maps.prefilter is not None:
             self.c = torch.cat([self.c, r_seen - y_meas], 1) @ maps.prefilter  # c[n+K]
