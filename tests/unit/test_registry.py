@@ -26,12 +26,17 @@ def test_every_group_registry_holds_the_documented_options():
     from valve_torchrl.agents.builder import ALGORITHMS
     from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
     from valve_torchrl.controllers import CONTROLLERS
+    from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS
     from valve_torchrl.envs.rewards import REWARDS
     from valve_torchrl.plant.process import PROCESSES
+    from valve_torchrl.training.keep import KEEP_RULES
 
     assert PROCESSES.names() == ["foptd", "perturbation", "foptd_perturbed"]
-    assert REWARDS.names() == ["discrete", "continuous", "hybrid"]
-    assert EXPLORATION.names() == ["ou", "gaussian"] and ACTOR_HEADS.names() == ["tanh"]
+    assert REWARDS.names() == ["discrete", "continuous", "hybrid", "hybrid_max"]
+    assert EXPLORATION.names() == ["ou", "gaussian"] and ACTOR_HEADS.names() == ["tanh", "linear"]
+    # the two readings' switches (README "Two readings of the paper")
+    assert ENV_RESETS.names() == ["rest", "output_bias"] and COMMAND_MAPS.names() == ["affine", "identity"]
+    assert ERROR_INTEGRALS.names() == ["continuous", "euler"] and KEEP_RULES.names() == ["last", "first_above"]
     assert ALGORITHMS.names() == ["ddpg"] and LOGGERS.names() == ["csv", "wandb", "none"]
     assert CONTROLLERS.names() == ["pid", "open_loop", "policy", "capaci", "tuned_pi"]
 

@@ -39,10 +39,17 @@ class PlantConfig:
 
 @dataclass
 class ValveConfig:
-    """Stiction parameters, % of travel (``conf/valve/from_grade.yaml``: nominal x ``grade.friction``)."""
+    """Stiction parameters, % of travel (``conf/valve/from_grade.yaml``: nominal x ``grade.friction``).
+
+    ``clip`` and ``boundary`` are the two readings of the valve model (``plant.valve``): the
+    paper's (clip to [0, 100], the boundary sticks) and the author's Simulink function's
+    (``reading=author_code``: no clip, position 0 at exactly ``|u - x| = fS``).
+    """
 
     fS: float = NOMINAL.fS
     fD: float = NOMINAL.fD
+    clip: bool = True  # clip command and position to the travel [0, 100] %
+    boundary: str = "stick"  # at |u - x| == fS: stick (the paper's reading) | zero (the author's function)
 
 
 @dataclass
@@ -180,8 +187,11 @@ class RewardConfig:
     """Reward family (SPEC section 2) and its TorchRL scaling transform.
 
     ``discrete``: 10 if ``|e| < delta`` else -1; ``hybrid``: ``1/(|e| + lam)`` (max 10 at
-    ``lam = 0.1``); ``continuous`` (reading): the dense cost ``-|e| / e_scale``. All three give
-    ``penalty`` and end the episode when ``y <= 0`` or ``y > max_flow``.
+    ``lam = 0.1``); ``continuous`` (reading): the dense cost ``-|e| / e_scale``; ``hybrid_max``:
+    ``1/max(|e|, lam)`` (the author's Compute Rewards subsystem). Every family ends the episode
+    when the flow leaves ``[min_flow, max_flow]`` (``y <= min_flow`` with ``stop_at_min``, else
+    ``y < min_flow``; ``y > max_flow``), where the reward is ``penalty`` (``penalty_adds``: the
+    in-range reward plus ``penalty``, as the author's ``Add2`` block does).
     """
 
     name: str = "hybrid"
@@ -190,7 +200,10 @@ class RewardConfig:
     lam: float = 0.1  # flow units
     e_scale: float = 10.0  # flow units
     penalty: float = -100.0
-    max_flow: float = 200.0  # reading: the paper's Max_Flow is not given
+    max_flow: float = 200.0  # reading: the paper's Max_Flow is not given (the author's files: 120)
+    min_flow: float = 0.0
+    stop_at_min: bool = True  # y == min_flow also stops (SPEC: y <= 0); false: only y < min_flow (the author's)
+    penalty_adds: bool = False  # the stop step's reward: penalty (SPEC) | in-range reward + penalty (the author's)
     scale: float = 1.0  # RewardScaling(scale=...) after the env
     clip: list[float] | None = None  # RewardClipping(low, high) instead, e.g. [0, 1]
 
@@ -207,13 +220,18 @@ class EnvConfig:
     obs_loc: list[float] = field(default_factory=lambda: [60.0, 0.0, 0.0])
     obs_scale: list[float] = field(default_factory=lambda: [25.0, 25.0, 1000.0])
     device: str = "cpu"
+    # The two readings of the paper (README "Two readings of the paper"); defaults: the paper's text.
+    reset: str = "rest"  # rest (at rest at the drawn flow) | output_bias (the drawn flow as a permanent bias)
+    command_map: str = "affine"  # affine (u = 50 (a + 1), a in [-1, 1]) | identity (u = a, in %)
+    obs_norm: bool = True  # the fixed ObservationNorm (obs_loc, obs_scale); false: raw observations
+    error_integral: str = "continuous"  # continuous (every simulator step) | euler (forward Euler at agent.dt)
 
 
 @dataclass
 class ActorConfig:
     hidden: list[int] = field(default_factory=lambda: [3])  # the paper: FC(3) -> tanh -> FC(1) -> tanh
     activation: str = "tanh"
-    head: str = "tanh"  # output head, a name of agents.builder.ACTOR_HEADS (tanh: bounded to the spec)
+    head: str = "tanh"  # output head, a name of agents.ddpg.ACTOR_HEADS: tanh (bounded to the spec) | linear
 
 
 @dataclass
@@ -298,6 +316,13 @@ class TrainLoopConfig:
     validation_r: float = 70.0
     validation_duration: float = 300.0  # s
     progress: bool = True  # tqdm bar
+    # Which agent a stage keeps as its policy.pt (training.keep): last | first_above (the author's
+    # toolbox options: the first agent whose running mean return over keep_window episodes reaches
+    # keep_at; the stage stops once it reaches keep_stop_at).
+    keep: str = "last"
+    keep_at: float = 700.0  # SAVE_AGENT_THRESHOLD
+    keep_stop_at: float | None = 730.0  # STOP_TRAINING; null: no stop
+    keep_window: int = 50  # ScoreAveragingWindowLength, episodes
 
 
 @dataclass
@@ -314,6 +339,7 @@ class TrainConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     train: TrainLoopConfig = field(default_factory=TrainLoopConfig)
+    reading: str = "paper_text"  # the reading= option that set the keys (README "Two readings of the paper")
     seed: int = 0
     resume: bool = False
     init_from: str | None = None  # warm start from another stage's checkpoint.pt
@@ -334,6 +360,7 @@ class EvaluateConfig:
     controllers: list[str] | None = None  # run several controller options side by side
     policy: str | None = None  # policy.pt for controller=ddpg
     cases: dict[str, list[str]] = field(default_factory=dict)  # case -> ["dotted.key=value", ...]
+    reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     resume: bool = False  # skip a finished job, redo an unfinished one (apps.run_evaluation_job)
     figures: bool = True
@@ -412,6 +439,7 @@ class StabilityConfig:
     prbs: PRBSConfig = field(default_factory=PRBSConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+    reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     figures: bool = True
 
@@ -488,6 +516,7 @@ class FrontierConfig:
     policies: list[str] = field(default_factory=list)  # policy.pt files overlaid, each its own marker
     cases: dict[str, list[str]] = field(default_factory=dict)  # multi-case experiments are refused
     zooms: list[list[float]] = field(default_factory=list)  # unused (the experiments set them)
+    reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     figures: bool = True
     threads: int | None = 1  # torch intra-op threads for the run; None: torch's default

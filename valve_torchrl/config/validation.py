@@ -9,6 +9,8 @@ and ``evaluation.run_evaluation`` call those checks before anything runs.
 
 from __future__ import annotations
 
+import math
+
 from valve_torchrl.config.schemas import (
     AgentConfig,
     EnvConfig,
@@ -23,6 +25,7 @@ from valve_torchrl.config.schemas import (
 from valve_torchrl.plant.loop import steps_per
 from valve_torchrl.plant.process import PROCESSES
 from valve_torchrl.plant.signals import Waveform
+from valve_torchrl.plant.valve import BOUNDARIES
 from valve_torchrl.registry import ConfigError
 
 __all__ = [
@@ -62,6 +65,7 @@ def validate_physics(plant: PlantConfig, valve: ValveConfig, sim_dt: float) -> N
     require(valve.fD >= 0, "valve.fD", ">= 0 (% of travel)", valve.fD)
     require(valve.fD <= valve.fS, "valve.fD", f"<= valve.fS = {valve.fS} (kinetic friction "
              "cannot exceed static friction in this model)", valve.fD)
+    require(valve.boundary in BOUNDARIES, "valve.boundary", f"one of {list(BOUNDARIES)}", valve.boundary)
     PROCESSES.check(plant.kind)
 
 
@@ -86,6 +90,8 @@ def validate_reward(reward: RewardConfig) -> None:
     require(reward.lam > 0, "reward.lam", "> 0", reward.lam)
     require(reward.e_scale > 0, "reward.e_scale", "> 0", reward.e_scale)
     require(reward.max_flow > 0, "reward.max_flow", "> 0", reward.max_flow)
+    require(reward.min_flow < reward.max_flow, "reward.min_flow", f"< reward.max_flow = {reward.max_flow}",
+            reward.min_flow)
     require(reward.scale > 0, "reward.scale", "> 0", reward.scale)
     require(reward.clip is None or (len(reward.clip) == 2 and reward.clip[0] < reward.clip[1]),
              "reward.clip", "null or [low, high] with low < high", reward.clip)
@@ -134,6 +140,10 @@ def validate_train(cfg: TrainConfig) -> None:
     require(t.validate_every >= 1, "train.validate_every", ">= 1 episode", t.validate_every)
     require(cfg.curriculum.budget_scale > 0, "curriculum.budget_scale", "> 0", cfg.curriculum.budget_scale)
     require(cfg.curriculum.promote_window >= 1, "curriculum.promote_window", ">= 1", cfg.curriculum.promote_window)
+    require(t.keep_window >= 1, "train.keep_window", ">= 1 episode", t.keep_window)
+    require(math.isfinite(t.keep_at), "train.keep_at", "a finite return", t.keep_at)
+    require(t.keep_stop_at is None or math.isfinite(t.keep_stop_at), "train.keep_stop_at", "a finite return or null",
+            t.keep_stop_at)
     stages = cfg.curriculum.stages
     if stages is not None:
         if len(stages) == 0:

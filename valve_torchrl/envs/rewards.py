@@ -35,6 +35,13 @@ def _hybrid(cfg: RewardConfig, ae: torch.Tensor) -> torch.Tensor:
     return 1.0 / (ae + cfg.lam)
 
 
+@REWARDS.register("hybrid_max")
+def _hybrid_max(cfg: RewardConfig, ae: torch.Tensor) -> torch.Tensor:
+    # The author's Compute Rewards subsystem: Switch2 passes |e| where |e| > 0.1, else the
+    # constant 0.1, then Reciprocal: 1/max(|e|, lam), also 10 at most.
+    return 1.0 / ae.clamp(min=cfg.lam)
+
+
 REWARD_KINDS = tuple(REWARDS.names())  # kept for callers that read the tuple
 
 
@@ -45,10 +52,15 @@ def reward(cfg: RewardConfig, y: torch.Tensor, e: torch.Tensor) -> tuple[torch.T
     -------
     r : torch.Tensor
         ``discrete``: 10 if ``|e| < delta`` else -1; ``hybrid``: ``1 / (|e| + lam)``;
-        ``continuous``: ``-|e| / e_scale``; ``penalty`` wherever the flow is out of range.
+        ``hybrid_max``: ``1 / max(|e|, lam)``; ``continuous``: ``-|e| / e_scale``. Wherever the
+        flow is out of range: ``penalty`` (SPEC), or that reward plus ``penalty`` with
+        ``penalty_adds`` (the author's ``Add2`` of ``-100 * exceeds_flow``).
     out_of_range : torch.Tensor
-        ``y <= 0`` or ``y > max_flow`` (bool): the episode terminates.
+        ``y <= min_flow`` (``y < min_flow`` unless ``stop_at_min``) or ``y > max_flow`` (bool):
+        the episode terminates. SPEC: ``y <= 0`` or ``y > 200``; the author's Stop-simulation
+        subsystem: ``y < 0`` or ``y > 120``.
     """
     r = REWARDS.get(cfg.kind)(cfg, e.abs())
-    out = (y <= 0) | (y > cfg.max_flow)
-    return torch.where(out, cfg.penalty, r), out
+    low = (y <= cfg.min_flow) if cfg.stop_at_min else (y < cfg.min_flow)
+    out = low | (y > cfg.max_flow)
+    return torch.where(out, r + cfg.penalty if cfg.penalty_adds else cfg.penalty, r), out

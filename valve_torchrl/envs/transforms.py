@@ -5,6 +5,8 @@
   training range within about +-2); errors are within about +-80 (scale 25); the error integral
   of a loop that settles in tens of seconds is a few thousand flow-seconds at most early on, and
   ``Ti = Kp/Ki = 80 s`` for the paper's PID, so 1000 puts it on the error's scale after ~40 s.
+  ``env.obs_norm=false`` leaves it out: the author's networks take raw observations
+  (``imageInputLayer(..., 'Normalization', 'none')``); ``observation_affine`` is then the identity.
 - ``StepCounter`` for the 150-step horizon (the env truncates at the same horizon).
 - ``InitTracker`` (the OU noise resets with each episode), ``RewardSum`` (the episode return, of
   the unscaled reward, as the paper plots it).
@@ -29,7 +31,18 @@ from valve_torchrl.config import EnvConfig, RewardConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.plant.signals import Disturbances
 
-__all__ = ["make_env", "observation_norm"]
+__all__ = ["make_env", "observation_affine", "observation_norm"]
+
+
+def observation_affine(env_cfg: EnvConfig) -> tuple[list[float], list[float]]:
+    """The ``(loc, scale)`` the networks see the observation through: the norm's, or the identity.
+
+    What ``policy.pt`` and the checkpoint's signature store, and what the training loop reads
+    the normalised error back with.
+    """
+    if env_cfg.obs_norm:
+        return list(env_cfg.obs_loc), list(env_cfg.obs_scale)
+    return [0.0] * len(env_cfg.obs_loc), [1.0] * len(env_cfg.obs_scale)
 
 
 def observation_norm(loc, scale) -> ObservationNorm:
@@ -56,18 +69,27 @@ def make_env(
     agent_dt: float,
     disturbances: Disturbances | None = None,
     seed: int | None = None,
+    valve_clip: bool = True,
+    valve_boundary: str = "stick",
 ) -> TransformedEnv:
-    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values)."""
+    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values).
+
+    ``env_cfg`` also chooses the reading's switches of the env: ``reset``, ``command_map``,
+    ``error_integral`` and ``obs_norm``; ``valve_clip`` and ``valve_boundary`` are ``valve.clip``
+    and ``valve.boundary``.
+    """
     base = ValveEnv(
         batch_size=(env_cfg.num_envs,),
         L=L, f_s=f_s, f_d=f_d, k=k, T=T, plant_kind=plant_kind,
         sim_dt=sim_dt, agent_dt=agent_dt, episode_steps=env_cfg.episode_steps,
         reward_cfg=reward_cfg, disturbances=disturbances,
         reference_base=env_cfg.reference_base, reference_high=env_cfg.reference_high,
-        device=env_cfg.device, seed=seed,
+        device=env_cfg.device, seed=seed, reset=env_cfg.reset, command_map=env_cfg.command_map,
+        valve_clip=valve_clip, valve_boundary=valve_boundary, error_integral=env_cfg.error_integral,
     )
+    norm = [observation_norm(env_cfg.obs_loc, env_cfg.obs_scale)] if env_cfg.obs_norm else []
     transforms = [
-        observation_norm(env_cfg.obs_loc, env_cfg.obs_scale),
+        *norm,
         StepCounter(max_steps=env_cfg.episode_steps),
         InitTracker(),
         RewardSum(),

@@ -8,13 +8,22 @@ Each agent step holds the valve command for ``agent_dt / sim_dt`` simulator step
 
 exactly as ``controllers.PolicyController`` computes them at evaluation time. The action is a tanh
 output ``a`` in [-1, 1], mapped affinely to ``u = 50 (a + 1)`` % open; actions outside [-1, 1] are
-clipped, a NaN action is an error.
+clipped, a NaN action is an error. ``command_map="identity"`` (the author's model) makes the
+action the command in % itself, with the spec of ``envs.commands``.
 
 At reset (all envs, or those in the ``_reset`` mask) the reference and the initial flow are drawn
 independently as the author's reset function does, ``20 + randint(1..80) + U(0, 1)``, and the loop
-starts at rest at that flow. Each env may have its own delay and friction (several grades in one
-batch); they, the reference and the valve position are in the tensordict, so rollouts describe
-themselves. Seeding uses a private ``torch.Generator``, never the global RNG.
+starts at rest at that flow (``reset="rest"``, the paper's reading). ``reset="output_bias"`` is the
+author's Simulink model instead: the drawn flow is the ``Bias`` of a block after the process and
+its delay, so the loop starts from a zero state (valve, delay line, process and error integral at
+0) at ``y = bias``, and the bias stays for the episode (``LoopEngine.reset_biased``). Each env may
+have its own delay and friction (several grades in one batch); they, the reference and the valve
+position are in the tensordict, so rollouts describe themselves. Seeding uses a private
+``torch.Generator``, never the global RNG.
+
+``error_integral="euler"`` observes the author's Discrete-Time Integrator (forward Euler at the
+agent's sample time, ``int_e[k] = Ts sum_{j<k} e[j]``) instead of the integral run every
+simulator step.
 """
 
 from __future__ import annotations
@@ -28,21 +37,26 @@ from torchrl.envs import EnvBase
 
 from valve_torchrl.config import RewardConfig
 from valve_torchrl.controllers.base import HeldCommand
+from valve_torchrl.envs.commands import COMMAND_MAPS, action_to_command, command_to_action
 from valve_torchrl.envs.rewards import reward
 from valve_torchrl.plant.loop import LoopEngine, Plant, steps_per
 from valve_torchrl.plant.nominal import NOMINAL
 from valve_torchrl.plant.signals import Disturbances, random_levels
+from valve_torchrl.registry import Registry
 
-__all__ = ["ValveEnv", "action_to_command", "command_to_action"]
+__all__ = ["ENV_RESETS", "ERROR_INTEGRALS", "ValveEnv", "action_to_command", "command_to_action"]
 
+#: ``env.reset`` -> the engine's reset at the drawn flow (``rest``) or under it as a bias (``output_bias``).
+ENV_RESETS: Registry = Registry("env.reset")
+ENV_RESETS.add("rest", LoopEngine.reset)
+ENV_RESETS.add("output_bias", LoopEngine.reset_biased)
 
-def action_to_command(a: torch.Tensor) -> torch.Tensor:
-    """Normalised action in [-1, 1] to valve command in % (affine)."""
-    return 50.0 * (a + 1.0)
-
-
-def command_to_action(u: torch.Tensor) -> torch.Tensor:
-    return u / 50.0 - 1.0
+#: ``env.error_integral``: the observed error integral, run every simulator step (``continuous``,
+#: Simulink's continuous Integrator) or forward Euler at the agent's sample time (``euler``, the
+#: author's Discrete-Time Integrator).
+ERROR_INTEGRALS: Registry = Registry("env.error_integral")
+ERROR_INTEGRALS.add("continuous", "continuous")
+ERROR_INTEGRALS.add("euler", "euler")
 
 
 class ValveEnv(EnvBase):
@@ -66,6 +80,16 @@ class ValveEnv(EnvBase):
         Reward family; the default is the hybrid reward.
     disturbances : Disturbances, optional
         Noise placements (``noise=`` group), drawn per episode from the env's generator.
+    reset : str
+        ``rest`` | ``output_bias`` (``ENV_RESETS``; module docstring).
+    command_map : str
+        ``affine`` | ``identity`` (``envs.commands.COMMAND_MAPS``): the action spec and the command.
+    valve_clip : bool
+        Whether the valve clips to its travel (``valve.clip``); also bounds the ``identity`` map's spec.
+    valve_boundary : str
+        ``stick`` | ``zero`` at ``|u - x| = fS`` (``valve.boundary``).
+    error_integral : str
+        ``continuous`` | ``euler`` (``ERROR_INTEGRALS``; module docstring).
     """
 
     batch_locked = True
@@ -89,6 +113,11 @@ class ValveEnv(EnvBase):
         reference_high: int = 80,
         device: torch.device | str | None = "cpu",
         seed: int | None = None,
+        reset: str = "rest",
+        command_map: str = "affine",
+        valve_clip: bool = True,
+        valve_boundary: str = "stick",
+        error_integral: str = "continuous",
     ):
         batch_size = torch.Size(batch_size)
         if len(batch_size) != 1 or batch_size[0] < 1:
@@ -115,7 +144,12 @@ class ValveEnv(EnvBase):
         self.reward_cfg = reward_cfg or RewardConfig()
         self.disturbances = disturbances or Disturbances()
         self.reference_base, self.reference_high = float(reference_base), int(reference_high)
-        self.plant = Plant.build(plant_kind, k, T, L, f_s, f_d, sim_dt, B, device=self.device)
+        self._engine_reset = ENV_RESETS.get(reset)
+        self.reset_mode = reset
+        self.command_map = COMMAND_MAPS.get(command_map)(valve_clip)
+        self._euler = ERROR_INTEGRALS.get(error_integral) == "euler"
+        self.plant = Plant.build(plant_kind, k, T, L, f_s, f_d, sim_dt, B, device=self.device, clip=valve_clip,
+                                 boundary=valve_boundary)
         self.params = torch.stack(
             [torch.as_tensor(v, dtype=torch.float64).expand(B) for v in (L, f_s, f_d)], -1
         ).to(self.device, torch.float32)
@@ -128,6 +162,8 @@ class ValveEnv(EnvBase):
         self.reference = torch.zeros(B, dtype=torch.float64, device=self.device)
         self.t_step = torch.zeros(B, dtype=torch.int64, device=self.device)  # agent steps this episode
         self._seen_now: dict[str, torch.Tensor] = {}
+        if self._euler:  # the forward-Euler error integral, (B,) float64
+            self._seen_now["int_e"] = torch.zeros(B, dtype=torch.float64, device=self.device)
         self._make_spec()
         self._set_seed(seed)
 
@@ -138,11 +174,12 @@ class ValveEnv(EnvBase):
         self.observation_spec = Composite(
             observation=Unbounded(shape=(*B, 3), dtype=f32, device=self.device),
             reference=Unbounded(shape=(*B, 1), dtype=f32, device=self.device),
-            valve_position=Bounded(0.0, 100.0, shape=(*B, 1), dtype=f32, device=self.device),
+            valve_position=(Bounded(0.0, 100.0, shape=(*B, 1), dtype=f32, device=self.device) if self.plant.clip
+                            else Unbounded(shape=(*B, 1), dtype=f32, device=self.device)),
             plant_params=Unbounded(shape=(*B, 3), dtype=f32, device=self.device),  # L, fS, fD
             shape=B,
         )
-        self.action_spec = Bounded(-1.0, 1.0, shape=(*B, 1), dtype=f32, device=self.device)
+        self.action_spec = self.command_map.spec((*B, 1), device=self.device, dtype=f32)
         self.reward_spec = Unbounded(shape=(*B, 1), dtype=f32, device=self.device)
         self.done_spec = Composite(
             done=Categorical(2, shape=(*B, 1), dtype=torch.bool, device=self.device),
@@ -186,7 +223,7 @@ class ValveEnv(EnvBase):
         """The observation entries for seen flow ``y`` and error ``e``, plus ``extra`` entries."""
         return TensorDict(
             {
-                "observation": torch.stack([y, e, self.engine.c[:, 0]], -1).to(torch.float32),
+                "observation": torch.stack([y, e, self._error_integral()], -1).to(torch.float32),
                 "reference": self._reference_f32,
                 "valve_position": self.engine.x[:, None].to(torch.float32),
                 "plant_params": self.params,
@@ -195,6 +232,10 @@ class ValveEnv(EnvBase):
             batch_size=self.batch_size,
             device=self.device,
         )
+
+    def _error_integral(self) -> torch.Tensor:
+        """The observed ``int e``, ``(B,)``: the loop's integrator state, or the forward-Euler sum."""
+        return self._seen_now["int_e"] if self._euler else self.engine.c[:, 0]
 
     # ------------------------------------------------------------------ reset / step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -211,23 +252,27 @@ class ValveEnv(EnvBase):
             self.reference, self.t_step = ref, torch.zeros_like(self.t_step)
             self._drawn = drawn
             self._drawn_all = True
-            self.engine.reset(y0, ref)
+            self._engine_reset(self.engine, y0, ref)  # y0: the rest flow, or the output bias
         else:
             self.reference = self.reference.masked_scatter(mask, ref)
             self.t_step = torch.where(mask, 0, self.t_step)
             for key, v in drawn.items():
                 self._drawn[key][mask] = v
             full_y0 = torch.zeros(B, dtype=torch.float64, device=self.device).masked_scatter(mask, y0)
-            self.engine.reset(full_y0, self.reference, mask=mask)
+            self._engine_reset(self.engine, full_y0, self.reference, mask=mask)
+        if self._euler:
+            int_e = self._seen_now["int_e"]
+            self._seen_now["int_e"] = torch.zeros_like(int_e) if mask is None else torch.where(mask, 0.0, int_e)
         self._reference_f32 = self.reference[:, None].to(torch.float32)  # constant over an episode
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
         return self._observe(*self._seen(), done=false, terminated=false.clone(), truncated=false.clone())
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.batch_size[0])
-        # Out-of-range actions are clipped to the spec's [-1, 1], i.e. the valve's [0, 100] %.
-        # A NaN survives the clip, and the engine refuses it before it changes any state.
-        self.command.command = action_to_command(action.clamp(-1.0, 1.0).to(torch.float64))
+        # Out-of-range actions are clipped to a bounded spec (affine: [-1, 1], i.e. the valve's
+        # [0, 100] %); a NaN survives, and the engine refuses it before it changes any state.
+        self.command.command = self.command_map(action)
+        e_k = self._seen_now["e"] if self._euler else None  # the error at this instant, for the Euler sum
         K = self.substeps
         d_ref, d_in, d_out = self._disturbance_at(0, K)
         r_seen = self.reference[:, None].expand(-1, K)
@@ -241,6 +286,8 @@ class ValveEnv(EnvBase):
                 raise
             raise FloatingPointError(f"action: NaN in envs {bad}; the env's state is unchanged") from None
         self.t_step.add_(1)  # in place: see _seen
+        if e_k is not None:  # int_e[k+1] = int_e[k] + Ts e[k] (the author's Discrete-Time Integrator)
+            self._seen_now["int_e"] = self._seen_now["int_e"] + self.agent_dt * e_k
         y, e = self._seen()
         r, out_of_range = reward(self.reward_cfg, y, e)
         terminated = out_of_range[:, None]
