@@ -11,7 +11,7 @@ whose outputs named ``agent.loss_names`` sum to the objective. The recipe
 - another algorithm (``agent.algo=td3|sac``): a builder registered in ``ALGORITHMS`` that returns
   an ``Agent`` with its loss (``TD3Loss``, ``SACLoss``), its ``loss_names``, its parameter groups
   (each clipped on its own) and the actor to export;
-- another actor head (the author-code reading's linear head): ``agents.ddpg.ACTOR_HEADS``;
+- another actor head (``tanh``, or the author-code reading's ``linear``): ``agents.ddpg.ACTOR_HEADS``;
 - N agents in one process: an ``Agent`` whose modules hold stacked parameters behind the same
   face (``policy``, ``loss``, ``param_groups``, ``state_dict``).
 """
@@ -64,9 +64,12 @@ class Agent:
         self.optim.load_state_dict(state["optim"])
         self.noise.load_state_dict(state["exploration"])
 
-    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float) -> Path:
-        """Write the actor as ``policy.pt`` (``agents.export``)."""
-        return export_policy(self.actor, obs_loc, obs_scale, action_spec, agent_dt, path)
+    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float, *,
+               actor: nn.Module | None = None, **declared) -> Path:
+        """Write the actor (or ``actor``: a kept copy, ``training.keep``) as ``policy.pt`` (``agents.export``;
+        ``declared``: the face's head, command map, bounds and declarations)."""
+        return export_policy(self.actor if actor is None else actor, obs_loc, obs_scale, action_spec, agent_dt, path,
+                             **declared)
 
 
 #: ``agent.algo`` -> ``builder(agent_cfg, exploration_cfg, action_spec, fast_path) -> Agent``.

@@ -1,7 +1,8 @@
 """The paper's DDPG agent from TorchRL parts: actor, critic, loss, target updates, exploration.
 
 - Actor ``obs -> FC(3) -> tanh -> FC(1) -> tanh`` (``agent=ddpg_paper``): a ``TensorDictModule``
-  MLP ending in TorchRL's ``TanhModule``, which bounds it to the action spec [-1, 1].
+  MLP ending in TorchRL's ``TanhModule``, which bounds it to the action spec [-1, 1]; or, with
+  ``agent.actor.head=linear``, no output nonlinearity (the author's ``FC(3) -> tanh -> FC(1)``).
 - Critic: state path ``FC(50) -> ReLU -> FC(25)``, action path ``FC(25)``, summed, ``ReLU ->
   FC(1)`` (the paper's table and the author's code), as a ``ValueOperator``.
 - ``DDPGLoss`` with delayed (target) actor and critic and a TD(0) estimator at ``gamma``;
@@ -20,7 +21,7 @@ import math
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
-from torchrl.data import TensorSpec
+from torchrl.data import TensorSpec, Unbounded
 from torchrl.modules import (
     MLP,
     AdditiveGaussianModule,
@@ -32,7 +33,7 @@ from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 
 # Re-exported: the fast paths lived here before they were fenced in agents.fast_path.
 from valve_torchrl.agents.fast_path import FusedAdamStep, FusedSoftUpdate, clip_grad_norms_
-from valve_torchrl.registry import Registry
+from valve_torchrl.registry import ConfigError, Registry
 
 __all__ = [
     "ACTOR_HEADS",
@@ -42,6 +43,7 @@ __all__ = [
     "GeometricGaussian",
     "GeometricOU",
     "TwoPathCritic",
+    "action_span",
     "clip_grad_norms_",
     "make_actor",
     "make_critic",
@@ -65,7 +67,26 @@ ACTOR_HEADS: Registry = Registry("agent.actor.head")
 @ACTOR_HEADS.register("tanh")
 def _tanh_head(action_spec: TensorSpec) -> TanhModule:
     """The paper's output tanh, scaled to the spec's bounds by TorchRL's ``TanhModule``."""
+    if isinstance(action_spec, Unbounded):
+        raise ConfigError("agent.actor.head=tanh bounds the action to its spec, but the action spec is Unbounded "
+                          "(env.command_map=identity with valve.clip=false); use agent.actor.head=linear, or "
+                          "valve.clip=true (spec Bounded(0, 100))")
     return TanhModule(in_keys=["action_preact"], out_keys=["action"], spec=action_spec)
+
+
+@ACTOR_HEADS.register("linear")
+def _linear_head(action_spec: TensorSpec) -> TensorDictModule:
+    """No output nonlinearity: the author's actor ends at ``FC(1)``. Under a bounded spec the env
+    (and ``policy.pt``) clip the action to it; under an unbounded spec nothing does."""
+    return TensorDictModule(nn.Identity(), in_keys=["action_preact"], out_keys=["action"])
+
+
+def action_span(action_spec: TensorSpec) -> float:
+    """Action units that span the valve's 100 % travel: the spec's width, or 100 for an unbounded
+    spec, whose action is the command in % itself (``envs.commands``)."""
+    if isinstance(action_spec, Unbounded):
+        return 100.0
+    return float(action_spec.space.high.max() - action_spec.space.low.min())
 
 
 def make_actor(action_spec: TensorSpec, hidden: list[int], activation: str, obs_dim: int = 3,
@@ -197,9 +218,10 @@ def make_exploration(actor, action_spec, kind: str, sigma_pct: float, decay: flo
                      dt: float = 1.0):
     """Exploratory policy ``actor -> noise``, and the noise module (``kind``: a name of ``EXPLORATION``).
 
-    ``sigma_pct`` is in valve-% units (SPEC: 1.5 % of the 100 % travel); the action spans
-    [-1, 1] for the travel, so it is ``2 sigma_pct / 100`` in action units (0.03).
+    ``sigma_pct`` is in valve-% units (SPEC: 1.5 % of the 100 % travel). The action spans
+    ``action_span(action_spec)`` units for the travel: [-1, 1] (the affine map), so
+    ``2 sigma_pct / 100`` in action units (0.03); or 100 (the action in %), so ``sigma_pct``.
     """
-    sigma = 2.0 * sigma_pct / 100.0
+    sigma = action_span(action_spec) * sigma_pct / 100.0
     noise = EXPLORATION.get(kind)(action_spec, sigma=sigma, theta=theta, dt=dt, decay=decay)
     return TensorDictSequential(actor, noise), noise

@@ -4,8 +4,10 @@
 only tensors and plain containers and is read with ``torch.load(weights_only=True)``; its
 ``signature`` says how the actor was built, so the same factory (``agents.ddpg.make_actor``)
 builds it again, the checkpoint's actor weights are loaded into it, and the export face
-(``agents.export.exported_module``) wraps it exactly as ``policy.pt`` does. The result computes
-what the stage's ``policy.pt`` computes (tested).
+(``agents.export.exported_module``, with the signature's head, command map, bounds and
+normalisation: ``agents.export.export_face``) wraps it exactly as ``policy.pt`` does. Under
+``train.keep=first_above`` the weights are the kept actor's (the checkpoint's ``kept`` entry), as
+in ``policy.pt``. The result computes what the stage's ``policy.pt`` computes (tested).
 
 ``actor_from_signature`` is the one place that maps a signature to an actor: when the agent
 builder becomes generic over algorithms, it is the function to re-point.
@@ -16,10 +18,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from torchrl.data import Bounded
+import math
+
+from torchrl.data import Bounded, Unbounded
 
 from valve_torchrl.agents.ddpg import make_actor
-from valve_torchrl.agents.export import ExportedPolicy, exported_module
+from valve_torchrl.agents.export import ExportedPolicy, export_face, exported_module
 from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint, require_keys
 
 __all__ = ["ACTOR_SIGNATURE_KEYS", "actor_from_signature", "load_checkpoint_policy", "policy_from_checkpoint"]
@@ -32,8 +36,11 @@ _ACTOR_PREFIX = "actor_network_params."  # DDPGLoss keeps the actor's weights un
 
 def actor_from_signature(signature: dict[str, Any]):
     """A freshly initialised actor and its action spec, built as the signature's run built them."""
-    action_spec = Bounded(low=float(signature["action_low"]), high=float(signature["action_high"]),
-                          shape=tuple(signature["action_shape"]))
+    low, high, shape = float(signature["action_low"]), float(signature["action_high"]), tuple(signature["action_shape"])
+    if math.isinf(low) and math.isinf(high):  # the author-code reading's unbounded action
+        action_spec = Unbounded(shape=shape)
+    else:
+        action_spec = Bounded(low=low, high=high, shape=shape)
     actor = make_actor(action_spec, list(signature["actor_hidden"]), signature["actor_activation"],
                        obs_dim=int(signature["observation_shape"][-1]),
                        head=signature.get("actor_head", "tanh"))  # checkpoints before agent.actor.head: tanh
@@ -61,7 +68,9 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     require_keys(signature, ACTOR_SIGNATURE_KEYS, path, where=" in its signature")
     try:
         actor, action_spec = actor_from_signature(signature)
-        weights = {k[len(_ACTOR_PREFIX):]: v for k, v in state["loss"].items() if k.startswith(_ACTOR_PREFIX)}
+        kept = (state.get("kept") or {}).get("actor")  # train.keep=first_above: the kept actor, as policy.pt
+        weights = kept if kept is not None else {k[len(_ACTOR_PREFIX):]: v for k, v in state["loss"].items()
+                                                 if k.startswith(_ACTOR_PREFIX)}
         actor.load_state_dict(weights, strict=True)
     except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as err:
         raise CheckpointError(f"checkpoint: {path}: its actor weights do not fit its signature "
@@ -70,7 +79,7 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     if agent_dt is None:
         raise CheckpointError(f"checkpoint: {path} stores no agent.dt in its config, so the policy's sample "
                               "time is unknown")
-    return exported_module(actor, signature["obs_loc"], signature["obs_scale"], action_spec, float(agent_dt))
+    return exported_module(actor, action_spec=action_spec, agent_dt=float(agent_dt), **export_face(signature))
 
 
 def load_checkpoint_policy(path: str | Path) -> ExportedPolicy:

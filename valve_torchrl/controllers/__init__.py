@@ -72,9 +72,9 @@ def _open_loop(cfg: OpenLoopConfig, **_) -> Controller:
 
 @register_controller("policy", PolicyControllerConfig)
 def _policy(cfg: PolicyControllerConfig, *, policy: str | None = None, **_) -> Controller:
-    from valve_torchrl.controllers.policy import PolicyController, load_policy
+    from valve_torchrl.controllers.policy import load_policy, policy_controller
 
-    return PolicyController(load_policy(cfg.path or policy), cfg.dt)
+    return policy_controller(load_policy(cfg.path or policy), cfg.dt)  # fed the error integral it declares
 
 
 @register_controller("capaci", CapaciConfig)

@@ -3,7 +3,11 @@
 ``policy.pt`` is a TorchScript module mapping ``(y, e, int e)`` in physical units, shape
 ``(..., 3)``, to the valve command in %, shape ``(..., 1)`` (SPEC section 5). The loop feeds it
 exactly what the training env observed: ``e`` against the reference the controller sees, and the
-error integral run every simulator step (``ERROR_INTEGRATOR``), sampled every ``dt``.
+error integral run every simulator step (``ERROR_INTEGRATOR``), sampled every ``dt``; or, for a
+policy that declares ``error_integral = "euler"`` (trained under ``env.error_integral=euler``,
+the author's Discrete-Time Integrator), the forward-Euler sum ``dt * sum_{j<k} e[j]`` of the
+errors at its sample instants (``EulerPolicyController``). ``policy_controller`` picks the one
+the file declares (``declared``: what a file says, or the paper's reading for older files).
 
 **Trust.** A TorchScript file is code: loading it runs its graph, so load only ``policy.pt``
 files you trust. ``policy=`` also takes a training ``checkpoint.pt`` (any file named
@@ -23,8 +27,11 @@ import torch
 from valve_torchrl.controllers.base import ERROR_INTEGRATOR
 from valve_torchrl.plant.loop import Controller
 
-__all__ = ["OBS_DIM", "MissingPolicyError", "PolicyController", "PolicyError", "is_checkpoint_name",
-           "load_policy"]
+__all__ = ["OBS_DIM", "EulerPolicyController", "MissingPolicyError", "PolicyController", "PolicyError", "declared",
+           "is_checkpoint_name", "load_policy", "policy_controller"]
+
+#: What a ``policy.pt`` declares (``agents.export``), and what a file without the attribute means.
+DECLARATIONS = {"head": "tanh", "command_map": "affine", "obs_norm": True, "error_integral": "continuous"}
 
 OBS_DIM = 3  # (y, e, int e): what the loop feeds a policy (SPEC section 5)
 
@@ -145,6 +152,21 @@ def _last_line(err: BaseException) -> str:
     return text.splitlines()[-1] if text else ""
 
 
+def declared(module: torch.nn.Module) -> dict:
+    """What a policy module declares it was trained with (``DECLARATIONS``; older files: the defaults)."""
+    return {k: getattr(module, k, default) for k, default in DECLARATIONS.items()}
+
+
+def policy_controller(module: torch.nn.Module, dt: float | None = None) -> Controller:
+    """The controller that feeds ``module`` the error integral it declares (``error_integral``)."""
+    kind = declared(module)["error_integral"]
+    if kind == "euler":
+        return EulerPolicyController(module, dt)
+    if kind != "continuous":
+        raise PolicyError(f"policy: the file declares error_integral = {kind!r}; this loop feeds 'continuous' or 'euler'")
+    return PolicyController(module, dt)
+
+
 class PolicyController(Controller):
     """Evaluates a policy module at its sample instants; the command is held in between."""
 
@@ -168,4 +190,35 @@ class PolicyController(Controller):
         obs = torch.stack([y_meas, r_seen - y_meas, c[..., 0]], -1).to(torch.float32)
         with torch.no_grad():
             u = self.module(obs)[..., 0]
+        return u.to(r_seen.dtype)
+
+
+class EulerPolicyController(PolicyController):
+    """A policy fed the forward-Euler error integral at its sample time (``error_integral = "euler"``).
+
+    ``int_e[k] = int_e[k-1] + dt e[k-1]`` with ``int_e[0] = 0``: Simulink's Discrete-Time
+    Integrator (Forward Euler, sample time Ts) as the author's observation subsystem has it. The
+    sum lives at the sample instants, so the loop calls ``step`` alone at each of them
+    (``sequential``); the held command between them still runs in chunks.
+    """
+
+    prefilter = None
+    sequential = True
+
+    def initial_state(self, r0, y0, u0):
+        self._int_e = torch.zeros(r0.shape[0], dtype=r0.dtype, device=r0.device)
+        return torch.zeros(r0.shape[0], 0, dtype=r0.dtype, device=r0.device)
+
+    def output(self, c, r_seen, y_meas):  # never called: the loop steps a sequential controller
+        raise NotImplementedError("EulerPolicyController is sequential: the loop calls step()")
+
+    def step(self, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
+        if self._device != r_seen.device:
+            self.module = self.module.to(r_seen.device)
+            self._device = r_seen.device
+        e = r_seen - y_meas
+        obs = torch.stack([y_meas, e, self._int_e], -1).to(torch.float32)
+        with torch.no_grad():
+            u = self.module(obs)[..., 0]
+        self._int_e = self._int_e + self.dt * e
         return u.to(r_seen.dtype)
