@@ -34,8 +34,10 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from valve_torchrl.agents.builder import ALGORITHMS
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
+from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS
 from valve_torchrl.envs.rewards import REWARDS
 from valve_torchrl.io import atomic_write_json, guard_fresh
+from valve_torchrl.training.keep import KEEP_RULES
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
 from valve_torchrl.training.stage import STAGE_FILES, StageSpec, train_stage
@@ -51,6 +53,7 @@ def check_options(cfg: TrainConfig) -> None:
                             (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.agent.algo),
                             (ACTOR_HEADS, cfg.agent.actor.head)):
         registry.check(value)
+    check_reading(cfg)
     target = str(cfg.agent.sampler.get("_target_"))
     module, _, name = target.rpartition(".")
     try:  # what hydra.utils.instantiate will import (hydra's get_class would also log the failure)
@@ -59,6 +62,16 @@ def check_options(cfg: TrainConfig) -> None:
         sampler = None
     if not (isinstance(sampler, type) and issubclass(sampler, Sampler)):
         raise ConfigError(f"agent.sampler._target_ must name a torchrl.data Sampler class, got {target!r}")
+
+
+def check_reading(cfg: TrainConfig) -> None:
+    """The reading's switches (README "Two readings of the paper") against their registries, and
+    the actor head against the action spec the command map and the valve give (``ConfigError``)."""
+    for registry, value in ((ENV_RESETS, cfg.env.reset), (COMMAND_MAPS, cfg.env.command_map),
+                            (ERROR_INTEGRALS, cfg.env.error_integral), (KEEP_RULES, cfg.train.keep)):
+        registry.check(value)
+    spec = COMMAND_MAPS.get(cfg.env.command_map)(cfg.valve.clip).spec((1,))
+    ACTOR_HEADS.get(cfg.agent.actor.head)(spec)  # a tanh head refuses an unbounded spec, naming the keys
 
 
 def plan_stages(plan: TrainPlan) -> list[StageSpec]:
@@ -118,7 +131,8 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
                                   "frames": res.frames, "updates": res.updates, "wall_s": res.wall_s,
                                   "promoted": res.promoted, "reason": res.reason,
                                   "final_return": _final_return(res.returns, stage.promote_window),
-                                  "validation": res.validation})
+                                  "validation": res.validation,
+                                  **({"kept_episode": res.kept_episode} if stage.cfg.train.keep != "last" else {})})
         prev_ckpt = stage_dir / "checkpoint.pt"
     if not single:
         shutil.copyfile(prev_ckpt.parent / "policy.pt", out_dir / "policy.pt")

@@ -33,17 +33,19 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.collectors import Collector
+from torchrl.data import Unbounded
 
 from valve_torchrl.agents.builder import Agent, make_agent, make_update
-from valve_torchrl.agents.export import exported_module
+from valve_torchrl.agents.export import export_face, exported_module
 from valve_torchrl.agents.fast_path import fast_path_enabled
 from valve_torchrl.config import GradeConfig, TrainConfig
-from valve_torchrl.controllers.policy import PolicyController
-from valve_torchrl.envs.transforms import make_env
+from valve_torchrl.controllers.policy import policy_controller
+from valve_torchrl.envs.transforms import make_env, observation_affine
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
 from valve_torchrl.simulation import make_disturbances, make_plant, simulate
 from valve_torchrl.training.checkpoint import check_signature, load_checkpoint, save_checkpoint
+from valve_torchrl.training.keep import KeptAgent
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.replay import (
     dump_replay,
@@ -60,7 +62,8 @@ __all__ = ["METRICS_COLUMNS", "STAGE_FILES", "StageResult", "StageSpec", "metric
 
 STAGE_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv")
 #: Signature keys added after the first checkpoints were written, with the value those implied.
-SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh"}
+SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh", "command_map": "affine", "obs_norm": True,
+                      "error_integral": "continuous"}
 
 
 def metrics_columns(loss_names: tuple[str, ...]) -> tuple[str, ...]:
@@ -117,6 +120,7 @@ class StageResult:
     promoted: bool
     reason: str
     returns: list[float] = field(repr=False, default_factory=list)
+    kept_episode: int | None = None  # train.keep=first_above: the episode of the kept agent (training.keep)
     #: The fixed validation scenario with the final policy: episode, iae, settling_time_s, ...
     validation: dict[str, float] = field(default_factory=dict)
 
@@ -161,13 +165,17 @@ def train_stage(
     agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path))
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
+    keep = make_keep_rule(cfg, stage.promote_window)
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
     signature = network_signature(cfg, action_spec)
     _restore(resumed or warm, signature, agent, rb, state, resumed=resumed is not None, carry_replay=carry_replay,
              where=out_dir / "checkpoint.pt" if resumed else init_from)
+    if resumed is not None:
+        keep.load_state_dict(resumed.get("kept"))
+    face = export_face(signature)  # what policy.pt declares: head, command map, bounds, normalisation
     if state.done:
-        return _already_finished(stage, state, agent, action_spec, out_dir)
+        return _already_finished(stage, state, agent, action_spec, out_dir, keep, face)
     if on_start is not None:
         on_start(agent.loss)
 
@@ -185,7 +193,7 @@ def train_stage(
 
     # Run the rounds: collect and update, log, validate, promote or stop, checkpoint
     t0, last_ckpt = time.perf_counter() - state.wall_s, state.episodes
-    tracker = _RoundTracker(cfg.env.num_envs, float(cfg.env.obs_loc[1]), float(cfg.env.obs_scale[1]))
+    tracker = _RoundTracker(cfg.env.num_envs, float(face["loc"][1]), float(face["scale"][1]))
     with _closing(collector, logger, bar):
         batches = iter(collector)
         while not state.done:
@@ -193,17 +201,19 @@ def train_stage(
             collector.reset()  # every round starts from a reset (see the module docstring)
             losses = _collect_round(batches, collector, tracker, rb, agent, update, cfg, state)
             rows = _log_round(tracker, losses, time.perf_counter() - t0, stage, agent, state, writer, logger, bar)
-            _validate_and_conclude(stage, agent, action_spec, state, len(rows), logger)
+            keep.observe(state.returns, len(rows), agent.actor)
+            _validate_and_conclude(stage, agent, action_spec, state, len(rows), logger, keep, face)
             if state.done or state.episodes - last_ckpt >= cfg.train.checkpoint_every:
-                _checkpoint(out_dir / "checkpoint.pt", stage, agent, rb, env, state, signature, config_dict)
+                _checkpoint(out_dir / "checkpoint.pt", stage, agent, rb, env, state, signature, config_dict, keep)
                 last_ckpt = state.episodes
             if on_round is not None:
                 on_round(state.state_dict())
 
-    # Export the policy and the stage's summary
-    agent.export(out_dir / "policy.pt", cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
-    _write_stage_json(out_dir, stage, state)
-    return _result(out_dir, state)
+    # Export the kept policy (the last agent, or train.keep's) and the stage's summary
+    agent.export(out_dir / "policy.pt", action_spec=action_spec, agent_dt=cfg.agent.dt, actor=keep.actor(agent.actor),
+                 obs_loc=face["loc"], obs_scale=face["scale"], **_declared(face))
+    _write_stage_json(out_dir, stage, state, keep)
+    return _result(out_dir, state, keep)
 
 
 # ------------------------------------------------------------------------------ factories
@@ -211,7 +221,14 @@ def make_stage_env(cfg: TrainConfig, seed: int):
     """The stage's batched training env (``envs.make_env``) on its plant and valve."""
     return make_env(cfg.env, cfg.reward, plant_kind=cfg.plant.kind, k=cfg.plant.k, T=cfg.plant.T, L=cfg.plant.L,
                     f_s=cfg.valve.fS, f_d=cfg.valve.fD, sim_dt=cfg.sim.dt, agent_dt=cfg.agent.dt,
-                    disturbances=make_disturbances(cfg.noise), seed=seed)
+                    disturbances=make_disturbances(cfg.noise), seed=seed, valve_clip=cfg.valve.clip,
+                    valve_boundary=cfg.valve.boundary)
+
+
+def make_keep_rule(cfg: TrainConfig, window: int) -> KeptAgent:
+    """The stage's ``train.keep`` rule (``training.keep``); ``train.keep_window`` episodes."""
+    t = cfg.train
+    return KeptAgent(t.keep, t.keep_at, t.keep_stop_at, t.keep_window)
 
 
 def make_collector(env, policy, collect_steps: int, episode_steps: int, *, rounds_left: int,
@@ -227,22 +244,37 @@ def make_collector(env, policy, collect_steps: int, episode_steps: int, *, round
 
 
 def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
-    """What a checkpoint must match to be loaded into this run."""
+    """What a checkpoint must match to be loaded into this run (and what ``policy.pt`` declares).
+
+    ``action_low``/``action_high`` are the spec's bounds, ``-inf``/``inf`` for an unbounded spec
+    (``env.command_map=identity`` with ``valve.clip=false``); ``obs_loc``/``obs_scale`` are what the
+    networks see the observation through (the identity with ``env.obs_norm=false``).
+    """
+    unbounded = isinstance(action_spec, Unbounded)
+    loc, scale = observation_affine(cfg.env)
     return {
         "observation_shape": [3],
         "action_shape": list(action_spec.shape),
-        "action_low": float(action_spec.space.low.min()),
-        "action_high": float(action_spec.space.high.max()),
+        "action_low": -math.inf if unbounded else float(action_spec.space.low.min()),
+        "action_high": math.inf if unbounded else float(action_spec.space.high.max()),
         "algo": cfg.agent.algo,
         "actor_hidden": list(cfg.agent.actor.hidden),
         "actor_activation": cfg.agent.actor.activation,
         "actor_head": cfg.agent.actor.head,
         "critic_state_cells": list(cfg.agent.critic.state_cells),
         "critic_action_cells": int(cfg.agent.critic.action_cells),
-        "obs_loc": [float(v) for v in cfg.env.obs_loc],
-        "obs_scale": [float(v) for v in cfg.env.obs_scale],
+        "obs_loc": [float(v) for v in loc],
+        "obs_scale": [float(v) for v in scale],
         "exploration_kind": cfg.exploration.kind,
+        "command_map": cfg.env.command_map,
+        "obs_norm": bool(cfg.env.obs_norm),
+        "error_integral": cfg.env.error_integral,
     }
+
+
+def _declared(face: dict) -> dict:
+    """The export face's keywords other than ``loc`` and ``scale``."""
+    return {k: v for k, v in face.items() if k not in ("loc", "scale")}
 
 
 # --------------------------------------------------------------------- the steps of a round
@@ -298,12 +330,12 @@ def _log_round(tracker: _RoundTracker, losses: dict[str, float], wall: float, st
 
 
 def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: TrainingState, n_new: int,
-                           logger) -> None:
-    """Validate on the fixed scenario when due; promote early, or stop at the budget."""
+                           logger, keep: KeptAgent, face: dict) -> None:
+    """Validate on the fixed scenario when due; promote early, stop by ``train.keep``'s rule, or at the budget."""
     cfg, ep_now = stage.cfg, state.episodes
     every = cfg.train.validate_every
     if ep_now // every != (ep_now - n_new) // every:
-        val = _validation(agent.actor, cfg, action_spec)
+        val = _validation(agent.actor, cfg, action_spec, face)
         state.validation = {"episode": ep_now, **val}
         if logger is not None:
             for k, v in val.items():
@@ -311,23 +343,27 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
         log.info("%s episode %d: return %.1f, validation IAE %.1f, settling %.0f s", stage.name, ep_now,
                  sum(state.returns[-n_new:]) / n_new, val["iae"], val["settling_time_s"])
     reason = _promotion(state.returns, stage.promote_at, stage.promote_window)
-    finished = ep_now >= stage.episodes or reason is not None
+    stop = keep.stop_reason(state.returns, n_new) if reason is None else None
+    finished = ep_now >= stage.episodes or reason is not None or stop is not None
     if reason is not None:
         state.promoted, state.reason = True, reason
         log.info("stage %s promoted at episode %d: %s", stage.name, ep_now, reason)
+    elif stop is not None:
+        state.reason = stop
+        log.info("stage %s stopped at episode %d: %s", stage.name, ep_now, stop)
     elif finished:
         state.reason = f"budget of {stage.episodes} episodes reached"
     state.done = finished
-    if finished and state.validation.get("episode") != ep_now:  # the final policy's
-        state.validation = {"episode": ep_now, **_validation(agent.actor, cfg, action_spec)}
+    if finished and (state.validation.get("episode") != ep_now or keep.actor_state is not None):  # the kept policy's
+        state.validation = {"episode": ep_now, **_validation(keep.actor(agent.actor), cfg, action_spec, face)}
 
 
-def _validation(actor, cfg: TrainConfig, action_spec) -> dict[str, float]:
-    """The fixed validation scenario: a step on the stage's plant, with the current actor."""
+def _validation(actor, cfg: TrainConfig, action_spec, face: dict) -> dict[str, float]:
+    """The fixed validation scenario: a step on the stage's plant (at rest, no bias), with ``actor``."""
     t = cfg.train
-    module = exported_module(actor, cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
+    module = exported_module(actor, action_spec=action_spec, agent_dt=cfg.agent.dt, **face)
     plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt)
-    res = simulate(plant, PolicyController(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
+    res = simulate(plant, policy_controller(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
                    h=cfg.sim.dt, duration=t.validation_duration, seed=0, y0=t.validation_y0, step_response=True)
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
 
@@ -428,26 +464,28 @@ def _closing(collector: Collector, logger, bar):
 
 
 def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: TrainingState,
-                signature: dict, config_dict: dict | None) -> None:
+                signature: dict, config_dict: dict | None, keep: KeptAgent) -> None:
     save_checkpoint(path, {
-        **agent.state_dict(), "replay": dump_replay(rb),
+        **agent.state_dict(), "replay": dump_replay(rb), "kept": keep.state_dict(),
         "rng": {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
         "counters": state.state_dict(), "signature": signature, "config": config_dict or {},
         "stage": {"name": stage.name, "grade": stage.grade.name, "episodes": stage.episodes},
     })
 
 
-def _already_finished(stage: StageSpec, state: TrainingState, agent: Agent, action_spec, out_dir: Path) -> StageResult:
+def _already_finished(stage: StageSpec, state: TrainingState, agent: Agent, action_spec, out_dir: Path,
+                      keep: KeptAgent, face: dict) -> StageResult:
     log.info("stage %s already finished (%s)", stage.name, state.reason)
     if not state.validation:  # checkpoints from before the final validation
-        state.validation = {"episode": state.episodes, **_validation(agent.actor, stage.cfg, action_spec)}
-    return _result(out_dir, state)
+        state.validation = {"episode": state.episodes, **_validation(keep.actor(agent.actor), stage.cfg, action_spec,
+                                                                     face)}
+    return _result(out_dir, state, keep)
 
 
-def _write_stage_json(out_dir: Path, stage: StageSpec, state: TrainingState) -> None:
+def _write_stage_json(out_dir: Path, stage: StageSpec, state: TrainingState, keep: KeptAgent) -> None:
     counters = {k: v for k, v in state.state_dict().items() if k != "returns"}
     atomic_write_json(out_dir / "stage.json", {"stage": stage.name, "grade": OmegaConf.to_container(
-        OmegaConf.structured(stage.grade)), **counters})
+        OmegaConf.structured(stage.grade)), **counters, **keep.summary()})
 
 
 def _discard_unsaved_start(out_dir: Path) -> None:
@@ -470,10 +508,11 @@ def _discard_unsaved_start(out_dir: Path) -> None:
                     ", ".join(p.name for p in stale))
 
 
-def _result(out_dir: Path, state: TrainingState) -> StageResult:
+def _result(out_dir: Path, state: TrainingState, keep: KeptAgent) -> StageResult:
     return StageResult(out_dir=out_dir, episodes=state.episodes, frames=state.frames, updates=state.updates,
                        wall_s=state.wall_s, promoted=state.promoted, reason=state.reason,
-                       returns=list(state.returns), validation=dict(state.validation))
+                       returns=list(state.returns), validation=dict(state.validation),
+                       kept_episode=keep.episode if keep.active else None)
 
 
 def _rounds(episodes: int, num_envs: int) -> int:
