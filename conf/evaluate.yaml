@@ -9,6 +9,7 @@ defaults:
   - reference: benchmark
   - noise: benchmark
   - controller: pid
+  - reading: paper_text        # paper_text | author_code: the valve model (README "Two readings of the paper")
   - experiment: null
 
 experiment: adhoc

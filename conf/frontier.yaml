@@ -10,6 +10,7 @@ defaults:
   - valve: from_grade
   - reference: benchmark
   - noise: benchmark
+  - reading: paper_text        # paper_text | author_code: the valve model (README "Two readings of the paper")
   - experiment: null
 
 experiment: adhoc

@@ -14,6 +14,7 @@ defaults:
   - reference: benchmark
   - noise: benchmark
   - controller: ddpg
+  - reading: paper_text        # paper_text | author_code: the valve model (README "Two readings of the paper")
 
 sim:
   dt: 0.1

@@ -12,6 +12,8 @@ defaults:
   - exploration: ou
   - logger: csv
   - curriculum: single
+  - reading: paper_text        # paper_text | author_code (README "Two readings of the paper")
+  - reading/train: ${reading}   # the training keys of the same reading
   - sweep: null            # a sensitivity sweep of conf/sweep/, for -m: sweep=reward_scale
   - hparams_search: null   # an Optuna search, for -m: hparams_search=grade1_optuna
   - override hydra/launcher: joblib
