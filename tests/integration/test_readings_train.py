@@ -137,7 +137,7 @@ def test_the_evaluation_valve_follows_valve_clip_and_starts_at_rest(reading, x_e
     run_evaluation(plan, tmp_path)
     lines = (tmp_path / "trace.csv").read_text().splitlines()
     cols = lines[0].split(",")
-    first, last = dict(zip(cols, lines[1].split(","))), dict(zip(cols, lines[-1].split(",")))
+    first, last = dict(zip(cols, lines[1].split(","), strict=True)), dict(zip(cols, lines[-1].split(","), strict=True))
     assert float(first["y"]) == 0.0  # Expt-1 starts at rest at y0 = 0: no bias in the evaluation
     assert float(last["x"]) == pytest.approx(x_end, abs=1e-9)  # 120 % commanded: clipped to 100, or not
 

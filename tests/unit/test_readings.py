@@ -30,7 +30,12 @@ from valve_torchrl.agents.ddpg import make_actor, make_exploration
 from valve_torchrl.agents.export import ExportedPolicy, exported_module
 from valve_torchrl.config import ConfigError, EnvConfig, RewardConfig
 from valve_torchrl.controllers.base import HeldCommand
-from valve_torchrl.controllers.policy import EulerPolicyController, PolicyController, declared, policy_controller
+from valve_torchrl.controllers.policy import (
+    EulerPolicyController,
+    PolicyController,
+    declared,
+    policy_controller,
+)
 from valve_torchrl.envs import ValveEnv
 from valve_torchrl.envs.rewards import reward
 from valve_torchrl.envs.transforms import make_env

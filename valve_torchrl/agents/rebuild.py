@@ -15,10 +15,9 @@ builder becomes generic over algorithms, it is the function to re-point.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
-
-import math
 
 from torchrl.data import Bounded, Unbounded
 

@@ -1,6 +1,12 @@
 """TorchRL environment of the valve loop and its transforms."""
 
 from valve_torchrl.envs.commands import COMMAND_MAPS
-from valve_torchrl.envs.valve_env import ENV_RESETS, ERROR_INTEGRALS, ValveEnv, action_to_command, command_to_action
+from valve_torchrl.envs.valve_env import (
+    ENV_RESETS,
+    ERROR_INTEGRALS,
+    ValveEnv,
+    action_to_command,
+    command_to_action,
+)
 
 __all__ = ["COMMAND_MAPS", "ENV_RESETS", "ERROR_INTEGRALS", "ValveEnv", "action_to_command", "command_to_action"]

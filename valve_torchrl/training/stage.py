@@ -165,7 +165,7 @@ def train_stage(
     agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path))
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
-    keep = make_keep_rule(cfg, stage.promote_window)
+    keep = make_keep_rule(cfg)
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
     signature = network_signature(cfg, action_spec)
@@ -225,7 +225,7 @@ def make_stage_env(cfg: TrainConfig, seed: int):
                     valve_boundary=cfg.valve.boundary)
 
 
-def make_keep_rule(cfg: TrainConfig, window: int) -> KeptAgent:
+def make_keep_rule(cfg: TrainConfig) -> KeptAgent:
     """The stage's ``train.keep`` rule (``training.keep``); ``train.keep_window`` episodes."""
     t = cfg.train
     return KeptAgent(t.keep, t.keep_at, t.keep_stop_at, t.keep_window)
