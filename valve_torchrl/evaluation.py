@@ -110,7 +110,7 @@ def run_evaluation(plan: EvaluationPlan, out_dir: str | Path) -> dict[str, Any]:
     out_dir = Path(out_dir)
     guard_fresh(out_dir, RESULT_FILES)
     for case in plan.cases:
-        validate_evaluate(case.cfg)
+        validate_evaluate(case.cfg, case.controllers)
         if plan.multi_case:  # every case before any runs (apps.RunGuard checks the same)
             guard_fresh(out_dir / case.name, RESULT_FILES)
     if not plan.multi_case:

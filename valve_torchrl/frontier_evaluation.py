@@ -42,12 +42,13 @@ import torch
 
 from valve_torchrl.analysis.frontier import distance_to_front, front_of, non_dominated
 from valve_torchrl.config import (
-    ConfigError,
     FrontierConfig,
     FrontierSpecConfig,
     PIDConfig,
     PolicyControllerConfig,
+    check_device,
     check_multiple,
+    check_numbers,
     require,
     validate_noise,
     validate_physics,
@@ -87,52 +88,31 @@ class FrontierPlan:
 
 
 # ----------------------------------------------------------------------------- validation
-def _check_values(key: str, name: str, values) -> None:
-    """Sign rules of a parameter: Kp >= 0, Ki > 0, tau_c > 0 (finite); Kd any finite value."""
-    arr = np.asarray(values, dtype=float)
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        raise ConfigError(f"{key} must hold finite numbers, got {float(arr[bad[0]])!r} at index {bad[0]}")
-    if name == "Kp" and (arr < 0).any():
-        raise ConfigError(f"{key} must be >= 0 (a PI/PID family forbids negative proportional gains), "
-                          f"got {float(arr[arr < 0][0])!r}")
-    if name == "Ki" and (arr <= 0).any():
-        raise ConfigError(f"{key} must be > 0 (the loop starts at rest with the integral carrying the "
-                          f"command), got {float(arr[arr <= 0][0])!r}")
-    if name == "tau_c" and (arr <= 0).any():
-        raise ConfigError(f"{key} must be > 0 s (the SIMC closed-loop time constant), got {float(arr[arr <= 0][0])!r}")
-
-
 def validate_frontier(cfg: FrontierConfig) -> None:
-    """Every check of a frontier config that needs no simulation; a ``ConfigError`` naming the key."""
+    """Every check of a frontier config that needs no simulation; a ``ConfigError`` naming the key.
+
+    The sign rules of the family's parameters (``Kp >= 0``, ``Ki > 0``, ``tau_c > 0``, in the grid and
+    the bounds) are their ranges in ``config.ranges``, checked by ``check_numbers`` with every key.
+    """
+    check_numbers(cfg)
     validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
-    require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
     check_multiple(cfg.sim.duration, cfg.sim.dt, "sim.duration")
-    require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
+    check_device(cfg.sim.device, "sim.device")
     require(cfg.reference.kind in ("steps", "linear"), "reference.kind", "'steps' or 'linear'", cfg.reference.kind)
     require(not cfg.cases, "cases", "empty: the frontier runs single-case experiments (give the case's "
             "overrides on the command line instead)", sorted(cfg.cases))
     spec = cfg.frontier
     require(spec.family in FAMILIES, "frontier.family", f"one of {sorted(FAMILIES)}", spec.family)
-    require(math.isfinite(spec.N) and spec.N > 0, "frontier.N", "> 0 (1/s)", spec.N)
-    require(spec.max_elements >= 1, "frontier.max_elements", ">= 1", spec.max_elements)
     names = FAMILIES[spec.family]
     if spec.samples is None:
         for name in names:
             values = getattr(spec.grid, name)
             require(len(values) > 0, f"frontier.grid.{name}", f"a non-empty list for family {spec.family!r}", values)
-            _check_values(f"frontier.grid.{name}", name, values)
     else:
-        require(spec.samples >= 1, "frontier.samples", ">= 1 or null (null: the grid)", spec.samples)
         for name in names:
             b = getattr(spec.bounds, name)
-            key = f"frontier.bounds.{name}"
-            require(len(b) == 2 and all(math.isfinite(v) for v in b) and b[0] < b[1], key,
-                    "[low, high] with finite low < high", b)
-            _check_values(key, name, b)
-            require(name not in LOG_SAMPLED or b[0] > 0, key, "positive (sampled in log space)", b)
-    _check_values("frontier.simc_tau_c", "tau_c", spec.simc_tau_c)
+            require(len(b) == 2 and b[0] < b[1], f"frontier.bounds.{name}", "[low, high] with finite low < high", b)
     for i, path in enumerate(cfg.policies):
         require(Path(path).is_file(), f"policies[{i}]", "an existing policy.pt file", path)
 

@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import logging
 import math
@@ -35,8 +36,11 @@ from valve_torchrl.config import (
     ModelOrderConfig,
     PIDConfig,
     StabilityConfig,
+    check_device,
     check_multiple,
+    check_numbers,
     require,
+    validate_controller,
     validate_noise,
     validate_physics,
 )
@@ -62,10 +66,6 @@ EXCITATIONS = ("reference", "prbs")
 
 
 # -------------------------------------------------------------------------- validation
-def _is_int(v) -> bool:
-    return isinstance(v, int | np.integer) and not isinstance(v, bool)
-
-
 def _n_samples(duration: float, sim_dt: float, sample_dt: float) -> int:
     """Rows of a trace decimated to ``sample_dt`` (rows at steps 0, every, 2 every, ...)."""
     n_steps = check_multiple(duration, sim_dt, "sim.duration")
@@ -73,15 +73,19 @@ def _n_samples(duration: float, sim_dt: float, sample_dt: float) -> int:
     return -(-n_steps // every)
 
 
-def validate_stability(cfg: StabilityConfig) -> None:
-    """Every check of a stability config; raises ``ConfigError`` naming the key and its range."""
+def validate_stability(cfg: StabilityConfig, controller=None) -> None:
+    """Every check of a stability config; raises ``ConfigError`` naming the key and its range.
+
+    ``controller`` is the typed controller config to analyse (default: ``cfg.controller``).
+    """
+    check_numbers(cfg)  # every numeric key's own range (config.ranges)
     validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
-    require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
-    require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
-    require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
+    check_device(cfg.sim.device, "sim.device")
+    controller = cfg.controller if controller is None else controller
+    if dataclasses.is_dataclass(controller):
+        validate_controller(controller, cfg.sim.dt)
     est = cfg.estimation
-    require(est.sample_dt > 0, "estimation.sample_dt", "> 0 s", est.sample_dt)
     n = _n_samples(cfg.sim.duration, cfg.sim.dt, est.sample_dt)
     require(est.method in ("oe", "srivc"), "estimation.method", "'oe' or 'srivc'", est.method)
     require(est.detrend in ("initial", "none"), "estimation.detrend", "'initial' or 'none'", est.detrend)
@@ -91,11 +95,9 @@ def validate_stability(cfg: StabilityConfig) -> None:
     for which in ("controller", "plant"):
         order: ModelOrderConfig = getattr(est, which)
         key = f"estimation.{which}"
-        require(_is_int(order.n_poles) and order.n_poles >= 1, f"{key}.n_poles", "an integer >= 1", order.n_poles)
-        require(_is_int(order.n_zeros) and order.n_zeros >= 0, f"{key}.n_zeros", "an integer >= 0", order.n_zeros)
         require(order.n_zeros <= order.n_poles, f"{key}.n_zeros",
                  f"<= {key}.n_poles = {order.n_poles} (a proper model)", order.n_zeros)
-        require(0 <= order.iodelay < 0.5 * record, f"{key}.iodelay",
+        require(order.iodelay < 0.5 * record, f"{key}.iodelay",
                  f">= 0 s and shorter than half the record ({0.5 * record:g} s)", order.iodelay)
         need = 10 * (order.n_poles + order.n_zeros + 1)
         require(n >= need, "sim.duration", f"long enough for {need} samples of estimation.sample_dt "
@@ -107,7 +109,6 @@ def validate_stability(cfg: StabilityConfig) -> None:
                  cfg.reference.kind)
     else:
         p = cfg.prbs
-        require(p.low >= 0, "prbs.low", ">= 0 (flow)", p.low)
         require(p.high > p.low, "prbs.high", f"> prbs.low = {p.low}", p.high)
         require(p.min_dwell >= est.sample_dt, "prbs.min_dwell",
                  f">= estimation.sample_dt = {est.sample_dt} s", p.min_dwell)
@@ -117,11 +118,6 @@ def validate_stability(cfg: StabilityConfig) -> None:
                  "between them", p.max_dwell)
         require(p.start is None or p.low <= p.start <= p.high, "prbs.start",
                  f"null or in [prbs.low, prbs.high] = [{p.low}, {p.high}]", p.start)
-    a = cfg.analysis
-    require(_is_int(a.pade_order) and a.pade_order >= 1, "analysis.pade_order", "an integer >= 1", a.pade_order)
-    require(a.integrator_tol >= 0, "analysis.integrator_tol", ">= 0 (0: off)", a.integrator_tol)
-    require(a.step_duration is None or a.step_duration > 0, "analysis.step_duration", "> 0 s or null",
-             a.step_duration)
 
 
 # ------------------------------------------------------------------ excitation + record
@@ -220,7 +216,7 @@ def run_stability(cfg_or_typed: DictConfig | StabilityConfig, out_dir: str | Pat
     out_dir = Path(out_dir)
     guard_fresh(out_dir, RESULT_FILES + FIGURE_FILES)
     cfg, ctrl_cfg = _typed(cfg_or_typed)
-    validate_stability(cfg)
+    validate_stability(cfg, ctrl_cfg)
     est = cfg.estimation
 
     reference = excitation_reference(cfg)

@@ -87,7 +87,7 @@ def test_hydra_full_error_still_shows_the_traceback(tmp_path):
     assert res.returncode == 1
     assert "Traceback (most recent call last)" in res.stderr
     assert "ConfigError: sim.dt must be > 0 s, got -1.0" in res.stderr
-    assert "validate_physics" in res.stderr  # the frames where it was raised, not only Hydra's
+    assert "check_ranges" in res.stderr  # the frames where it was raised, not only Hydra's
 
 
 @pytest.mark.slow

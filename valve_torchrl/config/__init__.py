@@ -4,7 +4,10 @@
   ``plant.nominal.NOMINAL``;
 - ``store.register``: the group schemas (``<group>/base_<group>``), the app schemas
   (``base_<app>``) and the resolvers, registered once, here, when the package is imported;
-- ``validation``: range checks naming the key (kinds are checked by their registries);
+- ``ranges``: the allowed range of every numeric key, declared once (``RANGES``), and
+  ``check_ranges``, which refuses a value outside it, naming the key;
+- ``validation``: the checks of more than one key, lists and devices (kinds are checked by their
+  registries);
 - ``paths.CONF_DIR``: the apps' ``conf/``, found through the installed package (entry points and
   tests only).
 
@@ -20,9 +23,13 @@ from valve_torchrl.config.schemas import *  # noqa: F403  (the schemas, listed i
 from valve_torchrl.config.schemas import __all__ as _SCHEMAS
 from valve_torchrl.config.store import path_safe, register
 from valve_torchrl.config.validation import (
+    check_device,
     check_multiple,
+    check_numbers,
+    check_ranges,
     require,
     validate_agent,
+    validate_controller,
     validate_env,
     validate_evaluate,
     validate_noise,
@@ -36,11 +43,15 @@ __all__ = [
     *_SCHEMAS,
     "CONF_DIR",
     "ConfigError",
+    "check_device",
     "check_multiple",
+    "check_numbers",
+    "check_ranges",
     "path_safe",
     "register",
     "require",
     "validate_agent",
+    "validate_controller",
     "validate_env",
     "validate_evaluate",
     "validate_noise",

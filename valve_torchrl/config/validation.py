@@ -1,6 +1,9 @@
-"""Range checks of typed configs, with errors that name the key and its allowed range.
+"""Checks of typed configs before anything runs, with errors that name the key and its allowed range.
 
-These are the checks that need no file and no registry above the plant: numbers, shapes and the
+Every numeric key's own range (finite, integer where the schema says so, its bounds) is declared
+once, in ``config.ranges.RANGES``, and checked by ``check_ranges`` first. What is left here are
+the rules that involve more than one key (``valve.fD <= valve.fS``, a period that is a multiple of
+``sim.dt``, at least one update per collector batch), the lengths of lists, the devices, and the
 plant's own kinds. A key whose values map to code (``reward.kind``, ``exploration.kind``,
 ``logger.kind``, ``agent.algo``, ``controller.kind``) is checked by that code's registry, which
 holds the one list of options (``valve_torchrl.registry``); ``training.curriculum.run_training``
@@ -9,6 +12,9 @@ and ``evaluation.run_evaluation`` call those checks before anything runs.
 
 from __future__ import annotations
 
+import torch
+
+from valve_torchrl.config.ranges import check_numbers, check_ranges, check_value, range_of
 from valve_torchrl.config.schemas import (
     AgentConfig,
     EnvConfig,
@@ -17,6 +23,7 @@ from valve_torchrl.config.schemas import (
     NoiseConfig,
     PlantConfig,
     RewardConfig,
+    SimConfig,
     TrainConfig,
     ValveConfig,
 )
@@ -26,8 +33,12 @@ from valve_torchrl.plant.signals import Waveform
 from valve_torchrl.registry import ConfigError
 
 __all__ = [
+    "check_device",
     "check_multiple",
+    "check_numbers",
+    "check_ranges",
     "require",
+    "validate_controller",
     "validate_agent",
     "validate_env",
     "validate_evaluate",
@@ -48,33 +59,44 @@ def check_multiple(period: float, h: float, key: str) -> int:
     """Whole simulator steps in ``period``, or a ``ConfigError`` naming ``key``."""
     try:
         return steps_per(period, h, key)
-    except ValueError as err:
+    except (ValueError, OverflowError) as err:
         raise ConfigError(str(err)) from None
+
+
+def check_device(name: str, key: str) -> None:
+    """``cpu``, ``cuda``, ``cuda:N`` or ``auto`` (CUDA when present); ``cuda`` without CUDA is refused."""
+    if name == "auto":
+        return
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError, ValueError):
+        raise ConfigError(f"{key} must be cpu, cuda, cuda:N or auto, got {name!r}") from None
+    if device.type == "cpu":
+        return
+    if device.type != "cuda":
+        raise ConfigError(f"{key} must be cpu, cuda, cuda:N or auto, got {name!r}")
+    if not torch.cuda.is_available():
+        raise ConfigError(f"{key} is {name!r}, but torch finds no CUDA device here (torch.cuda.is_available() is "
+                          "False); use cpu, or auto (CUDA when present)")
+    if device.index is not None and device.index >= torch.cuda.device_count():
+        raise ConfigError(f"{key} is {name!r}, but torch sees {torch.cuda.device_count()} CUDA device(s)")
 
 
 def validate_physics(plant: PlantConfig, valve: ValveConfig, sim_dt: float) -> None:
     """Plant, valve and step: the checks shared by evaluation and training."""
-    require(sim_dt > 0, "sim.dt", "> 0 s", sim_dt)
-    require(plant.k > 0, "plant.k", "> 0 (flow per % open)", plant.k)
-    require(plant.T > 0, "plant.T", "> 0 s", plant.T)
-    require(plant.L >= 0, "plant.L", ">= 0 s", plant.L)
-    require(valve.fS >= 0, "valve.fS", ">= 0 (% of travel)", valve.fS)
-    require(valve.fD >= 0, "valve.fD", ">= 0 (% of travel)", valve.fD)
+    check_value("sim.dt", sim_dt, range_of(SimConfig, "dt"))
+    check_ranges(plant, "plant.")
+    check_ranges(valve, "valve.")
     require(valve.fD <= valve.fS, "valve.fD", f"<= valve.fS = {valve.fS} (kinetic friction "
              "cannot exceed static friction in this model)", valve.fD)
     PROCESSES.check(plant.kind)
 
 
 def validate_noise(noise: NoiseConfig, sim_dt: float) -> None:
-    for where in ("reference", "plant_input", "plant_output"):
-        g = getattr(noise, where)
-        if g is None:
-            continue
-        require(g.sigma >= 0, f"noise.{where}.sigma", ">= 0", g.sigma)
-        require(g.rate_hz is None or g.rate_hz > 0, f"noise.{where}.rate_hz", "> 0 Hz or null", g.rate_hz)
+    check_ranges(noise, "noise.")
     v = noise.vibration
     if v is not None:
-        require(0 < v.f_min_hz <= v.f_max_hz, "noise.vibration.f_min_hz", f"in (0, f_max_hz = {v.f_max_hz}]", v.f_min_hz)
+        require(v.f_min_hz <= v.f_max_hz, "noise.vibration.f_min_hz", f"in (0, f_max_hz = {v.f_max_hz}]", v.f_min_hz)
         max_dt = 0.2 / v.f_max_hz
         require(sim_dt <= max_dt + 1e-12, "sim.dt", f"<= {max_dt:g} s so that {v.f_max_hz:g} Hz "
                  "vibration is represented (5 samples a period)", sim_dt)
@@ -82,75 +104,98 @@ def validate_noise(noise: NoiseConfig, sim_dt: float) -> None:
 
 def validate_reward(reward: RewardConfig) -> None:
     """The reward's numbers (its ``kind`` is checked by ``envs.rewards.REWARDS``)."""
-    require(reward.delta > 0, "reward.delta", "> 0", reward.delta)
-    require(reward.lam > 0, "reward.lam", "> 0", reward.lam)
-    require(reward.e_scale > 0, "reward.e_scale", "> 0", reward.e_scale)
-    require(reward.max_flow > 0, "reward.max_flow", "> 0", reward.max_flow)
-    require(reward.scale > 0, "reward.scale", "> 0", reward.scale)
+    check_ranges(reward, "reward.")
     require(reward.clip is None or (len(reward.clip) == 2 and reward.clip[0] < reward.clip[1]),
              "reward.clip", "null or [low, high] with low < high", reward.clip)
 
 
 def validate_env(env: EnvConfig, sim_dt: float, agent_dt: float) -> None:
+    check_ranges(env, "env.")
+    check_value("agent.dt", agent_dt, range_of(AgentConfig, "dt"))
     check_multiple(agent_dt, sim_dt, "agent.dt")
-    require(env.num_envs >= 1, "env.num_envs", ">= 1", env.num_envs)
-    require(env.episode_steps >= 1, "env.episode_steps", ">= 1", env.episode_steps)
-    require(env.reference_high >= 1, "env.reference_high", ">= 1", env.reference_high)
-    require(len(env.obs_loc) == 3 and len(env.obs_scale) == 3 and min(env.obs_scale) > 0,
-             "env.obs_scale", "3 positive values (y, e, int e) with 3 obs_loc values", env.obs_scale)
+    require(len(env.obs_loc) == 3 and len(env.obs_scale) == 3, "env.obs_scale",
+             "3 positive values (y, e, int e) with 3 obs_loc values", env.obs_scale)
+    check_device(env.device, "env.device")
 
 
 def validate_agent(agent: AgentConfig, exploration: ExplorationConfig) -> None:
     """The agent's and the exploration's numbers (their kinds are checked by their registries)."""
-    require(0 <= agent.gamma < 1, "agent.gamma", "in [0, 1)", agent.gamma)
-    require(0 < agent.tau <= 1, "agent.tau", "in (0, 1]", agent.tau)
-    for key in ("batch_size", "buffer_size"):
-        require(getattr(agent, key) >= 1, f"agent.{key}", ">= 1", getattr(agent, key))
-    for key in ("lr_actor", "lr_critic", "grad_clip", "utd"):
-        require(getattr(agent, key) > 0, f"agent.{key}", "> 0", getattr(agent, key))
-    require(agent.warmup_frames >= 0, "agent.warmup_frames", ">= 0", agent.warmup_frames)
-    require(agent.collect_steps >= 1, "agent.collect_steps", ">= 1", agent.collect_steps)
-    require(len(agent.actor.hidden) >= 1 and min(agent.actor.hidden) >= 1, "agent.actor.hidden",
-             "a non-empty list of widths >= 1", agent.actor.hidden)
+    check_ranges(agent, "agent.")
+    check_ranges(exploration, "exploration.")
+    require(len(agent.actor.hidden) >= 1, "agent.actor.hidden", "a non-empty list of widths >= 1", agent.actor.hidden)
     require(isinstance(agent.sampler, dict) and "_target_" in agent.sampler, "agent.sampler",
              "a mapping with a _target_ (a torchrl.data Sampler)", agent.sampler)
-    require(exploration.sigma_pct >= 0, "exploration.sigma_pct", ">= 0 (% of travel)", exploration.sigma_pct)
-    require(0 <= exploration.decay < 1, "exploration.decay", "in [0, 1)", exploration.decay)
-    require(exploration.theta >= 0, "exploration.theta", ">= 0", exploration.theta)
+    require(agent.batch_size <= agent.buffer_size, "agent.batch_size",
+             f"<= agent.buffer_size = {agent.buffer_size} (the buffer must hold a batch)", agent.batch_size)
+
+
+def _validate_schedule(cfg: TrainConfig) -> None:
+    """Collection and updates: whole batches per episode, and at least one update per batch."""
+    a, env = cfg.agent, cfg.env
+    require(env.episode_steps % a.collect_steps == 0, "agent.collect_steps",
+             f"a divisor of env.episode_steps = {env.episode_steps}", a.collect_steps)
+    frames = env.num_envs * a.collect_steps  # the frames of a full collector batch
+    require(round(a.utd * frames) >= 1, "agent.utd",
+             f"large enough for one update per collector batch of {frames} frames (env.num_envs x "
+             f"agent.collect_steps): round(agent.utd x {frames}) is 0, so the agent would never learn; "
+             f"above {0.5 / frames:.3g}", a.utd)
+
+
+def _validate_validation_step(cfg: TrainConfig) -> None:
+    """The fixed validation scenario each stage runs (``training.stage._validation``)."""
+    t = cfg.train
+    check_multiple(t.validation_duration, cfg.sim.dt, "train.validation_duration")
+    require(t.validation_r != t.validation_y0, "train.validation_r",
+             f"different from train.validation_y0 = {t.validation_y0} (the validation is a step)", t.validation_r)
 
 
 def validate_train(cfg: TrainConfig) -> None:
-    """Every range check of a training config; raises ``ConfigError``."""
+    """Every check of a training config that needs no file; raises ``ConfigError`` naming the key."""
+    check_numbers(cfg)  # every numeric key, against config.ranges
     validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
     validate_reward(cfg.reward)
     validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)
     validate_agent(cfg.agent, cfg.exploration)
-    require(cfg.env.episode_steps % cfg.agent.collect_steps == 0, "agent.collect_steps",
-             f"a divisor of env.episode_steps = {cfg.env.episode_steps}", cfg.agent.collect_steps)
-    t = cfg.train
-    require(t.episodes is None or t.episodes >= 1, "train.episodes", ">= 1 or null", t.episodes)
-    require(t.checkpoint_every >= 1, "train.checkpoint_every", ">= 1 episode", t.checkpoint_every)
-    require(t.validate_every >= 1, "train.validate_every", ">= 1 episode", t.validate_every)
-    require(cfg.curriculum.budget_scale > 0, "curriculum.budget_scale", "> 0", cfg.curriculum.budget_scale)
-    require(cfg.curriculum.promote_window >= 1, "curriculum.promote_window", ">= 1", cfg.curriculum.promote_window)
+    _validate_schedule(cfg)
+    _validate_validation_step(cfg)
+    check_device(cfg.sim.device, "sim.device")
     stages = cfg.curriculum.stages
-    if stages is not None:
-        if len(stages) == 0:
-            raise ConfigError("curriculum.stages must hold at least one stage, got an empty list")
-        for i, st in enumerate(stages):
-            require(st.episodes >= 1, f"curriculum.stages[{i}].episodes", ">= 1", st.episodes)
+    if stages is not None and len(stages) == 0:
+        raise ConfigError("curriculum.stages must hold at least one stage, got an empty list")
 
 
-def validate_evaluate(cfg: EvaluateConfig) -> None:
-    """Every range check of an evaluation config; raises ``ConfigError`` naming the key."""
+def validate_controller(ctrl, sim_dt: float, key: str = "controller") -> None:
+    """A typed controller option (``controllers.controller_config``): its numbers and output limits.
+
+    ``key`` names it in errors: ``controller`` for the composed option, or e.g.
+    ``controllers[capaci]`` for another option of ``controllers=[...]``.
+    """
+    check_ranges(ctrl, f"{key}.")
+    if getattr(ctrl, "saturate", False):
+        require(ctrl.u_min < ctrl.u_max, f"{key}.u_min", f"< {key}.u_max = {ctrl.u_max} %", ctrl.u_min)
+    dt = getattr(ctrl, "dt", None)
+    if dt is not None:
+        check_multiple(dt, sim_dt, f"{key}.dt")
+
+
+def validate_evaluate(cfg: EvaluateConfig, controllers=None) -> None:
+    """Every check of an evaluation config (and its controllers); ``ConfigError`` naming the key.
+
+    ``controllers`` maps each controller to run to its typed config (``EvaluationCase.controllers``);
+    the composed option is named ``controller``, the others ``controllers[<name>]``.
+    """
+    check_numbers(cfg)  # every numeric key, against config.ranges
     validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
-    require(cfg.sim.duration > 0, "sim.duration", "> 0 s", cfg.sim.duration)
     check_multiple(cfg.sim.duration, cfg.sim.dt, "sim.duration")
     if cfg.sim.trace_dt is not None:
         check_multiple(cfg.sim.trace_dt, cfg.sim.dt, "sim.trace_dt")
-    require(cfg.sim.y0 is None or cfg.sim.y0 >= 0, "sim.y0", ">= 0 or null", cfg.sim.y0)
-    require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
+    check_device(cfg.sim.device, "sim.device")
     require(cfg.reference.kind in Waveform.KINDS, "reference.kind", f"one of {list(Waveform.KINDS)}",
             cfg.reference.kind)
+    for i, zoom in enumerate(cfg.zooms):
+        require(len(zoom) == 2 and zoom[0] < zoom[1], f"zooms[{i}]", "[t0, t1] with t0 < t1 (s)", zoom)
+    composed = getattr(cfg.controller, "name", None)
+    for name, ctrl in (controllers or {}).items():
+        validate_controller(ctrl, cfg.sim.dt, "controller" if name == composed else f"controllers[{name}]")

@@ -42,7 +42,7 @@ from valve_torchrl.controllers.policy import PolicyController
 from valve_torchrl.envs.transforms import make_env
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
-from valve_torchrl.simulation import make_disturbances, make_plant, simulate
+from valve_torchrl.simulation import make_disturbances, make_plant, resolve_device, simulate
 from valve_torchrl.training.checkpoint import check_signature, load_checkpoint, save_checkpoint
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.replay import (
@@ -323,10 +323,10 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
 
 
 def _validation(actor, cfg: TrainConfig, action_spec) -> dict[str, float]:
-    """The fixed validation scenario: a step on the stage's plant, with the current actor."""
+    """The fixed validation scenario: a step on the stage's plant, with the current actor, on ``sim.device``."""
     t = cfg.train
     module = exported_module(actor, cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
-    plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt)
+    plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt, device=resolve_device(cfg.sim.device))
     res = simulate(plant, PolicyController(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
                    h=cfg.sim.dt, duration=t.validation_duration, seed=0, y0=t.validation_y0, step_response=True)
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
