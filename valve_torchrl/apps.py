@@ -44,7 +44,6 @@ import logging
 import shutil
 import sys
 import traceback
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -55,11 +54,12 @@ from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
+from valve_torchrl.config.compare import config_differences
 from valve_torchrl.io import RunDirError, atomic_write_text
 
 log = logging.getLogger(__name__)
 
-__all__ = ["APPS", "AppError", "RunGuard", "results_on_disk", "run_evaluation_job"]
+__all__ = ["APPS", "AppError", "RunGuard", "config_differences", "results_on_disk", "run_evaluation_job"]
 
 APPS = ("train", "evaluate", "stability", "report")
 PROVENANCE = ("config.yaml", "hydra.yaml", "overrides.yaml")
@@ -271,23 +271,6 @@ def _remove_partial_evaluation(cfg: DictConfig, out_dir: Path) -> list[str]:
     for p in doomed:
         p.unlink()
     return [str(p.relative_to(out_dir)) for p in doomed]
-
-
-def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(node, dict):
-        out: dict[str, Any] = {}
-        for k, v in node.items():
-            out.update(_flatten(v, f"{prefix}{k}."))
-        return out or {prefix[:-1]: {}}
-    return {prefix[:-1]: node}
-
-
-def config_differences(stored: dict, current: dict, ignore: Iterable[str] = ("resume",)) -> list[str]:
-    """Dotted keys whose values differ between two configs, with both values."""
-    a, b = _flatten(stored), _flatten(current)
-    skip = set(ignore)
-    return [f"{k}: {a.get(k, '<absent>')!r} on disk, {b.get(k, '<absent>')!r} now"
-            for k in sorted(set(a) | set(b)) if k.split(".")[0] not in skip and a.get(k) != b.get(k)]
 
 
 def _check_same_config(cfg: DictConfig, out_dir: Path) -> None:
