@@ -10,7 +10,10 @@ Layout of a run directory:
 Stage ``n`` warm-starts from stage ``n-1``'s ``checkpoint.pt`` through the same mechanism as
 ``init_from``: actor, critic, targets, optimiser and exploration state carry over; the replay
 buffer starts fresh unless ``curriculum.carry_replay``. With ``resume=true`` finished stages are
-skipped and a half-finished one resumes from its last checkpoint.
+skipped and a half-finished one resumes from its last checkpoint, under the rules of
+``training.resume`` (the same config but for the budget, logging, progress and threads; a raised
+budget trains on). The top-level ``policy.pt`` is written last, atomically: it is the file that
+says a run is complete (make's ``reproduce-train`` target).
 
 Each stage trains on its own config (``TrainPlan.stage_cfgs``, made by the train app's
 ``entry.train_plan``): the run's, with the stage's grade, so the delay and the friction follow the
@@ -23,7 +26,6 @@ from __future__ import annotations
 import importlib
 import logging
 import math
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -35,9 +37,10 @@ from valve_torchrl.agents.builder import ALGORITHMS
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
 from valve_torchrl.envs.rewards import REWARDS
-from valve_torchrl.io import atomic_write_json, guard_fresh
+from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
+from valve_torchrl.training.resume import announce_fresh_start
 from valve_torchrl.training.stage import STAGE_FILES, StageSpec, train_stage
 
 log = logging.getLogger(__name__)
@@ -103,15 +106,18 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
     single = typed.curriculum.stages is None
     if not typed.resume:
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json"))
+    else:
+        announce_fresh_start(out_dir)
     t0 = time.perf_counter()
     summary: dict[str, Any] = {"curriculum": typed.curriculum.name, "seed": typed.seed, "threads": typed.threads,
                                "stages": []}
     prev_ckpt = Path(typed.init_from) if typed.init_from else None
-    for i, stage in enumerate(stages):
-        stage_dir = out_dir if single else out_dir / "stages" / stage.name
+    dirs = [out_dir if single else out_dir / "stages" / stage.name for stage in stages]
+    for i, (stage, stage_dir) in enumerate(zip(stages, dirs, strict=True)):
         res = train_stage(
             stage, stage_dir, init_from=prev_ckpt, carry_replay=typed.curriculum.carry_replay and i > 0,
             resume=typed.resume, on_round=on_round, on_start=on_start, config_dict=plan.resolved,
+            may_extend=not any(_started(d) for d in dirs[i + 1:]),
         )
         summary["stages"].append({"stage": stage.name, "grade": stage.grade.name, "L": stage.L, "fS": stage.f_s,
                                   "fD": stage.f_d, "episodes": res.episodes, "budget": stage.episodes,
@@ -121,7 +127,6 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
                                   "validation": res.validation})
         prev_ckpt = stage_dir / "checkpoint.pt"
     if not single:
-        shutil.copyfile(prev_ckpt.parent / "policy.pt", out_dir / "policy.pt")
         from valve_torchrl.reporting.figures import plot_learning_curves
 
         plot_learning_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
@@ -134,4 +139,21 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
     summary["wall_s"] = time.perf_counter() - t0
     summary["stage_wall_s"] = sum(s["wall_s"] for s in summary["stages"])
     atomic_write_json(out_dir / "training.json", summary)
+    if not single:
+        _publish_policy(prev_ckpt.parent / "policy.pt", out_dir / "policy.pt")
     return summary
+
+
+def _publish_policy(final: Path, top: Path) -> None:
+    """The curriculum's ``policy.pt``: written last, and whole or not at all (make's reproduce-train
+    target is this file). Left as it is when it holds the same policy, so a resume of a finished run
+    does not make it look newer than the evaluations made from it (``apps.run_evaluation_job``
+    refuses those)."""
+    data = final.read_bytes()
+    if not (top.is_file() and top.read_bytes() == data):
+        atomic_write_bytes(top, data)
+
+
+def _started(stage_dir: Path) -> bool:
+    """Whether a stage has begun training (a checkpoint, or episodes logged)."""
+    return (stage_dir / "checkpoint.pt").exists() or (stage_dir / "metrics.csv").exists()

@@ -52,6 +52,14 @@ from valve_torchrl.training.replay import (
     replay_updates,
     update_options,
 )
+from valve_torchrl.training.resume import (
+    apply_learning_rates,
+    check_resume,
+    continue_to_budget,
+    learning_rates,
+    lr_keys,
+    trim_scalar_logs,
+)
 from valve_torchrl.training.state import TrainingState
 
 log = logging.getLogger(__name__)
@@ -131,6 +139,7 @@ def train_stage(
     on_round: Callable[[dict[str, Any]], None] | None = None,
     on_start: Callable[[Any], None] | None = None,
     config_dict: dict | None = None,
+    may_extend: bool = True,
 ) -> StageResult:
     """Train one stage into ``out_dir`` (``checkpoint.pt``, ``policy.pt``, ``metrics.csv``).
 
@@ -142,16 +151,22 @@ def train_stage(
         Warm start from another stage's checkpoint: networks, targets, optimiser and exploration
         state (and the replay buffer with ``carry_replay``).
     resume : bool
-        Continue from ``out_dir/checkpoint.pt`` (a killed run); a finished stage returns at once.
+        Continue from ``out_dir/checkpoint.pt`` (a killed run), after the checks of
+        ``training.resume.check_resume``; a finished stage returns at once (exporting what a kill
+        left unexported), unless its budget was raised and ``may_extend``.
     on_round : callable, optional
         Called after each round with the counters (tests interrupt runs through it).
     on_start : callable, optional
         Called with the loss module once its state is restored, before any collection.
     config_dict : dict, optional
-        The run's resolved config, stored in every checkpoint.
+        The run's resolved config, stored in every checkpoint (and checked on resume).
+    may_extend : bool
+        A finished stage may train on to a raised budget (false: a later stage started from it).
     """
     cfg, out_dir = stage.cfg, Path(out_dir)
     resumed, warm = _checkpoints_to_restore(out_dir, resume, init_from)
+    if resumed is not None:  # the same config, and its history on disk (nothing is written before)
+        check_resume(resumed, out_dir / "checkpoint.pt", config_dict)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed := cfg.seed * 1000 + stage.seed_offset)  # networks, noise and replay draws
 
@@ -164,8 +179,13 @@ def train_stage(
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
     signature = network_signature(cfg, action_spec)
+    configured_lrs = learning_rates(agent.optim)
     _restore(resumed or warm, signature, agent, rb, state, resumed=resumed is not None, carry_replay=carry_replay,
              where=out_dir / "checkpoint.pt" if resumed else init_from)
+    if warm is not None:  # a warm start trains with this run's learning rates, not the source's
+        apply_learning_rates(agent.optim, configured_lrs, init_from, lr_keys(cfg.agent, configured_lrs))
+    if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
+        continue_to_budget(state, stage.episodes, f"stage {stage.name} ({out_dir})", may_extend=may_extend)
     if state.done:
         return _already_finished(stage, state, agent, action_spec, out_dir)
     if on_start is not None:
@@ -173,12 +193,14 @@ def train_stage(
 
     # Create the collector, the loggers and the update
     collector = make_collector(env, agent.policy, cfg.agent.collect_steps, cfg.env.episode_steps,
-                               rounds_left=_rounds(stage.episodes, cfg.env.num_envs) - state.rounds,
+                               rounds_left=_rounds(stage.episodes - state.episodes, cfg.env.num_envs),
                                warmup_frames=max(0, cfg.agent.warmup_frames - state.frames))
     if resumed is not None:  # after the collector's own first reset, as in the uninterrupted run
         torch.set_rng_state(resumed["rng"]["torch"])
         env.base_env.rng.set_state(resumed["rng"]["env"])
     writer = MetricsWriter(out_dir / "metrics.csv", metrics_columns(agent.loss_names), keep_rows=state.episodes)
+    if resumed is not None:  # the scalars of episodes past the checkpoint are logged again below
+        trim_scalar_logs(out_dir / "logs", state.episodes)
     logger = make_logger(cfg.logger, out_dir, f"{stage.name}_s{cfg.seed}")
     bar = _progress(cfg.train.progress, stage.episodes, state.episodes, stage.name)
     update = make_update(agent, cfg.agent.grad_clip, cfg.agent.compile, **update_options(rb))
@@ -438,9 +460,23 @@ def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: Trai
 
 
 def _already_finished(stage: StageSpec, state: TrainingState, agent: Agent, action_spec, out_dir: Path) -> StageResult:
+    """A finished stage's result; what a kill after its final checkpoint left unwritten is exported now.
+
+    The final checkpoint is written before ``policy.pt`` and ``stage.json``; the agent restored
+    from it is the one that would have exported them, so they come out as they would have.
+    """
     log.info("stage %s already finished (%s)", stage.name, state.reason)
     if not state.validation:  # checkpoints from before the final validation
         state.validation = {"episode": state.episodes, **_validation(agent.actor, stage.cfg, action_spec)}
+    missing = [name for name in ("policy.pt", "stage.json") if not (out_dir / name).is_file()]
+    if "policy.pt" in missing:
+        cfg = stage.cfg
+        agent.export(out_dir / "policy.pt", cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
+    if "stage.json" in missing:
+        _write_stage_json(out_dir, stage, state)
+    if missing:
+        log.warning("stage %s: finished, but %s had not been written (killed after its final checkpoint); "
+                    "exported from that checkpoint now", stage.name, " and ".join(missing))
     return _result(out_dir, state)
 
 
