@@ -53,6 +53,7 @@ analysis:
 
 seed: 0
 figures: true
+resume: false   # run again: a finished analysis is skipped, an unfinished one redone (same config)
 
 hydra:
   output_subdir: null   # .hydra/ is written by the run_guard callback, after the no-overwrite check

@@ -31,8 +31,8 @@ Around every job it also:
   ``HYDRA_FULL_ERROR=1`` still raises it with its traceback (Hydra's ``CompactHydraException``);
 - lists every failed job of a multirun at its end (Hydra re-raises the first one only).
 
-:func:`run_evaluation_job` is the evaluate app's task with ``resume=true``: finished jobs are
-skipped, unfinished ones redone.
+:func:`run_evaluation_job` and :func:`run_stability_job` are the evaluate and stability apps' tasks
+with ``resume=true``: finished jobs are skipped, unfinished ones redone.
 """
 
 from __future__ import annotations
@@ -59,7 +59,8 @@ from valve_torchrl.io import RunDirError, atomic_write_text
 
 log = logging.getLogger(__name__)
 
-__all__ = ["APPS", "AppError", "RunGuard", "config_differences", "results_on_disk", "run_evaluation_job"]
+__all__ = ["APPS", "AppError", "RunGuard", "config_differences", "results_on_disk", "run_evaluation_job",
+           "run_stability_job"]
 
 APPS = ("train", "evaluate", "stability", "report")
 PROVENANCE = ("config.yaml", "hydra.yaml", "overrides.yaml")
@@ -252,15 +253,60 @@ def run_evaluation_job(cfg: DictConfig, out_dir: str | Path) -> dict[str, Any]:
     return run_evaluation(plan, out_dir)
 
 
+# ----------------------------------------------------------------- stability with resume
+def run_stability_job(cfg: DictConfig, out_dir: str | Path) -> dict[str, Any]:
+    """The stability app's task: ``run_stability``, or with ``resume=true`` its continuation.
+
+    The same rules as :func:`run_evaluation_job`: a finished analysis (``stability.json``,
+    ``stability_data.npz`` and, with figures, every figure) is skipped and its document returned;
+    an unfinished one loses its partial files and runs again; results of another config, or
+    older than the policy file, are refused and left as they are.
+    """
+    from valve_torchrl.entry import stability_config
+    from valve_torchrl.stability_run import FIGURE_FILES, RESULT_FILES, run_stability
+
+    out_dir = Path(out_dir)
+    typed = stability_config(cfg)  # typed (a bad value is refused when run_stability validates it)
+    if not cfg.get("resume") or not results_on_disk("stability", cfg, out_dir):
+        return run_stability(typed, out_dir)
+    _check_same_config(cfg, out_dir)
+    doc = out_dir / "stability.json"
+    expected = [*RESULT_FILES, *(FIGURE_FILES if cfg.get("figures", True) else ())]
+    if all(whole_file(out_dir / name) for name in expected):
+        _check_inputs_older(cfg, doc)
+        log.info("resume: %s is finished; skipped", out_dir)
+        return json.loads(doc.read_text())
+    removed = [name for name in (*RESULT_FILES, *FIGURE_FILES) if (out_dir / name).is_file()]
+    for name in removed:
+        (out_dir / name).unlink()
+    log.info("resume: %s is unfinished; redoing it (removed %s)", out_dir, removed)
+    return run_stability(typed, out_dir)
+
+
 def _expected_figure(cfg: DictConfig, out_dir: Path) -> Path:
     return out_dir / (f"{cfg.experiment}_grid.png" if cfg.get("cases") else f"{cfg.experiment}.png")
+
+
+_PNG_END = b"IEND\xaeB`\x82"  # a PNG's last chunk: matplotlib's savefig writes in place, so a kill can cut it
+
+
+def whole_file(path: Path) -> bool:
+    """Whether ``path`` is there and complete: a PNG must end with its ``IEND`` chunk (the other
+    results are written through a temporary file and a rename, so they are whole when present)."""
+    if not path.is_file():
+        return False
+    if path.suffix != ".png":
+        return True
+    with path.open("rb") as fh:
+        fh.seek(max(0, path.stat().st_size - len(_PNG_END)))
+        return fh.read() == _PNG_END
 
 
 def _evaluation_finished(cfg: DictConfig, out_dir: Path) -> bool:
     """``metrics.json`` at the top is written last but for the figure (run_evaluation)."""
     if not (out_dir / "metrics.json").is_file():
         return False
-    return not cfg.get("figures", True) or _expected_figure(cfg, out_dir).is_file()
+    return not cfg.get("figures", True) or whole_file(_expected_figure(cfg, out_dir))
 
 
 def _remove_partial_evaluation(cfg: DictConfig, out_dir: Path) -> list[str]:

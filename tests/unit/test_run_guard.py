@@ -136,3 +136,45 @@ def test_failed_jobs_are_listed_once(tmp_path, capsys):
     assert [f["num"] for f in failed] == [1, 3] and guard.report_failures() == []
     err = capsys.readouterr().err
     assert "2 job(s) of this multirun failed:" in err and "job 3" in err and "ConfigError: bad 3" in err
+
+
+def test_stability_resume_skips_a_finished_analysis_redoes_an_unfinished_one_refuses_another(compose_cfg, tmp_path):
+    """``stability ... resume=true`` (make reproduce-stability run again): the evaluate rules."""
+    from valve_torchrl.apps import run_stability_job
+
+    over = ["controller=pid", "sim.duration=300", "figures=false"]
+    cfg = compose_cfg("stability", over)
+    first = run_stability_job(cfg, tmp_path)
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(cfg, tmp_path / ".hydra" / "config.yaml")
+    before = _files(tmp_path)
+    again = compose_cfg("stability", [*over, "resume=true"])
+    assert run_stability_job(again, tmp_path) == json.loads((tmp_path / "stability.json").read_text())
+    assert _files(tmp_path) == before  # finished: skipped, nothing rewritten
+    (tmp_path / "stability.json").unlink()  # killed between its two result files
+    redone = run_stability_job(again, tmp_path)
+    assert json.dumps(redone, sort_keys=True, default=str) == json.dumps(first, sort_keys=True, default=str)
+    before = _files(tmp_path)
+    other = compose_cfg("stability", [*over, "seed=3", "resume=true"])
+    with pytest.raises(RunDirError, match=r"was run with another config.*\n  seed: 0 on disk, 3 now"):
+        run_stability_job(other, tmp_path)
+    assert _files(tmp_path) == before
+
+
+def test_a_figure_cut_by_a_kill_is_not_a_finished_result(tmp_path):
+    """matplotlib writes a PNG in place: resume counts a figure only when its last chunk is there."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from valve_torchrl.apps import whole_file
+
+    fig = plt.figure()
+    fig.savefig(tmp_path / "whole.png")
+    plt.close(fig)
+    data = (tmp_path / "whole.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])
+    (tmp_path / "doc.json").write_text("{}")
+    assert whole_file(tmp_path / "whole.png") and whole_file(tmp_path / "doc.json")
+    assert not whole_file(tmp_path / "cut.png") and not whole_file(tmp_path / "absent.png")

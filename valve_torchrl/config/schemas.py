@@ -414,6 +414,7 @@ class StabilityConfig:
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
     seed: int = 0
     figures: bool = True
+    resume: bool = False  # skip a finished analysis, redo an unfinished one (apps.run_stability_job)
 
 
 
