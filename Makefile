@@ -14,6 +14,8 @@ export OMP_NUM_THREADS ?= 2
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
+# Every step passes resume=true, so a step killed at any point continues when make runs again
+# (training from its last checkpoint; evaluation and stability skip finished jobs).
 REPRO ?= runs/reproduce
 SCALE ?= 1.0
 SEED ?= 0
@@ -91,7 +93,7 @@ reproduce-quick: $(STAMP) ## The same pipeline at curriculum.budget_scale=0.05 (
 reproduce-train: $(REPRO)/train/policy.pt ## Pipeline step 1: the graded curriculum
 $(REPRO)/train/policy.pt: | $(STAMP)
 	$(TIMED) train -- $(BIN)/python -m valve_torchrl.train curriculum=graded curriculum.budget_scale=$(SCALE) seed=$(SEED) \
-	  $(QUIET) $(TRAIN_ARGS) hydra.run.dir=$(REPRO)/train
+	  resume=true $(QUIET) $(TRAIN_ARGS) hydra.run.dir=$(REPRO)/train
 
 reproduce-eval: $(REPRO)/eval/.done ## Pipeline step 2: every experiment with ddpg, pid and capaci
 $(REPRO)/eval/.done: $(REPRO)/train/policy.pt
@@ -102,8 +104,9 @@ $(REPRO)/eval/.done: $(REPRO)/train/policy.pt
 reproduce-stability: $(REPRO)/stability/.done ## Pipeline step 3: stability of the policy and the PID
 $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
 	$(TIMED) stability_ddpg -- $(BIN)/python -m valve_torchrl.stability policy=$(REPRO)/train/policy.pt \
-	  hydra.run.dir=$(REPRO)/stability/ddpg
-	$(TIMED) stability_pid -- $(BIN)/python -m valve_torchrl.stability controller=pid hydra.run.dir=$(REPRO)/stability/pid
+	  resume=true hydra.run.dir=$(REPRO)/stability/ddpg
+	$(TIMED) stability_pid -- $(BIN)/python -m valve_torchrl.stability controller=pid resume=true \
+	  hydra.run.dir=$(REPRO)/stability/pid
 	touch $@
 
 reproduce-report: $(REPRO)/eval/.done $(REPRO)/stability/.done ## Pipeline step 4: report.md and report.html
