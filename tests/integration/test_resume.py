@@ -2,6 +2,8 @@
 
 Each test trains a few rounds of 10 envs (seconds) and compares against an uninterrupted run of the
 same config, which is the reference: a resumed run must equal it bit for bit (``wall_s`` aside).
+Two of them are slow (``-m slow``): their rules are also tested without training, in
+``tests/unit/test_resume_rules.py``, to keep the fast suite fast.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def test_resume_refuses_another_config_naming_each_key_and_touches_nothing(app_c
     assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow  # fast suite: the rule's unit test (tests/unit/test_resume_rules.py)
 def test_resume_may_change_the_safe_keys_and_stays_bit_identical(app_cfg, tmp_path):
     over = [*TINY, "train.episodes=30"]
     run_training(app_cfg("train", over), tmp_path / "whole")
@@ -155,6 +158,7 @@ def test_a_resume_whose_metrics_are_lost_is_refused(damage, app_cfg, tmp_path):
     assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow  # fast suite: the rule's unit test (tests/unit/test_resume_rules.py)
 def test_scalars_logged_after_the_checkpoint_are_not_logged_twice(app_cfg, tmp_path):
     over = [*TINY, "train.episodes=40", "train.checkpoint_every=20"]
     run_training(app_cfg("train", over), tmp_path / "whole")
