@@ -147,8 +147,8 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
 def _publish_policy(final: Path, top: Path) -> None:
     """The curriculum's ``policy.pt``: written last, and whole or not at all (make's reproduce-train
     target is this file). Left as it is when it holds the same policy, so a resume of a finished run
-    does not make it look newer than the evaluations made from it (``apps.run_evaluation_job``
-    refuses those)."""
+    does not make it look newer than the evaluations and fronts made from it (``apps.run_evaluation_job``
+    and make's reproduce-frontier refuse those)."""
     data = final.read_bytes()
     if not (top.is_file() and top.read_bytes() == data):
         atomic_write_bytes(top, data)
