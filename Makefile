@@ -114,11 +114,14 @@ $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
 # its frontier.json is skipped; one whose frontier.json predates the policy (a retrained policy) is
 # refused, as the evaluation step refuses one, and left as it is. FRONTIER_ARGS: frontier overrides.
 FRONTIER_EXPERIMENTS := expt1_constant,expt2_benchmark,expt5_arbitrary
+# A frontier run without frontier.json (written last) was killed: its other files are partial, and
+# the app refuses a directory that holds them, so they are cleared before it runs again.
+frontier_clear = rm -f $(1)/frontier.csv $(1)/frontier.png $(1)/.frontier.partial.json
 FRONTIER_ARGS ?=
 reproduce-frontier: $(REPRO)/frontier/.done ## Pipeline step 4: the tracking-wear front of Expt-1, 2 and 5, policy overlaid
 $(REPRO)/frontier/.done: $(REPRO)/train/policy.pt
 	todo=; for e in $(subst $(comma), ,$(FRONTIER_EXPERIMENTS)); do f=$(REPRO)/frontier/$$e/frontier.json; \
-	  if test ! -f $$f; then todo=$$todo$$e,; elif test $< -nt $$f; then \
+	  if test ! -f $$f; then todo=$$todo$$e,; $(call frontier_clear,$(REPRO)/frontier/$$e); elif test $< -nt $$f; then \
 	    echo "$$f predates $< (a retrained policy?): move $(REPRO)/frontier/$$e away to redo it" >&2; exit 1; fi; \
 	done; \
 	test -z "$$todo" || $(TIMED) frontier -- $(BIN)/python -m valve_torchrl.frontier -m experiment=$${todo%,} \
@@ -166,7 +169,7 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 	  while IFS=$$'\t' read -r name dir; do printf '%s/policy.pt,' "$$dir"; done); \
 	test -n "$$policies" || { echo "no finished training run under $(SEEDS_DIR)/train" >&2; exit 1; }; \
 	todo=; for e in $(subst $(comma), ,$(SEEDS_EXPERIMENTS)); do f=$(SEEDS_DIR)/frontier/$$e/frontier.json; \
-	  if test ! -f $$f; then todo=$$todo$$e,; continue; fi; \
+	  if test ! -f $$f; then todo=$$todo$$e,; $(call frontier_clear,$(SEEDS_DIR)/frontier/$$e); continue; fi; \
 	  for p in $${policies//,/ }; do if test $$p -nt $$f; then \
 	    echo "$$f predates $$p (a seed added or retrained): move $(SEEDS_DIR)/frontier/$$e away to redraw it" >&2; \
 	    exit 1; fi; done; \

@@ -301,12 +301,16 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
         "front_reversals": front_reversals.tolist(),
         "named": named,
     }
-    # Write the results (the figure reads the JSON back: it can be rebuilt alone)
-    atomic_write_json(out_dir / "frontier.json", result)
+    # Write the results (the figure reads the JSON back: it can be rebuilt alone). frontier.json comes
+    # last, by a rename: it is the file that says the run is finished (make's reproduce-frontier
+    # skips an experiment that has it, and clears the other files of one that has not, after a kill).
     columns = [*params, *(k for k in gains if k not in params), *METRIC_KEYS, "on_front_travel", "on_front_reversals"]
     _write_csv(out_dir / "frontier.csv", points, columns)
+    partial = out_dir / ".frontier.partial.json"
+    atomic_write_json(partial, result)
     if typed.figures:
         from valve_torchrl.reporting.frontier_figure import plot_frontier
 
-        plot_frontier(out_dir / "frontier.json", out_dir / "frontier.png", title=typed.experiment)
+        plot_frontier(partial, out_dir / "frontier.png", title=typed.experiment)
+    partial.replace(out_dir / "frontier.json")
     return result
