@@ -14,8 +14,9 @@ export OMP_NUM_THREADS ?= 2
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
-# Every step passes resume=true, so a step killed at any point continues when make runs again
-# (training from its last checkpoint; evaluation and stability skip finished jobs).
+# A step killed at any point continues when make runs again: training, evaluation and stability pass
+# resume=true (training from its last checkpoint; evaluation and stability skip finished jobs), the
+# frontier step skips experiments with a frontier.json, and the report is rebuilt whole.
 REPRO ?= runs/reproduce
 SCALE ?= 1.0
 SEED ?= 0
