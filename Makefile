@@ -14,6 +14,9 @@ export OMP_NUM_THREADS ?= 2
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
+# A step killed at any point continues when make runs again: training, evaluation and stability pass
+# resume=true (training from its last checkpoint; evaluation and stability skip finished jobs), the
+# frontier step skips experiments with a frontier.json, and the report is rebuilt whole.
 REPRO ?= runs/reproduce
 SCALE ?= 1.0
 SEED ?= 0
@@ -91,7 +94,7 @@ reproduce-quick: $(STAMP) ## The same pipeline at curriculum.budget_scale=0.05 (
 reproduce-train: $(REPRO)/train/policy.pt ## Pipeline step 1: the graded curriculum
 $(REPRO)/train/policy.pt: | $(STAMP)
 	$(TIMED) train -- $(BIN)/python -m valve_torchrl.train curriculum=graded curriculum.budget_scale=$(SCALE) seed=$(SEED) \
-	  $(QUIET) $(TRAIN_ARGS) hydra.run.dir=$(REPRO)/train
+	  resume=true $(QUIET) $(TRAIN_ARGS) hydra.run.dir=$(REPRO)/train
 
 reproduce-eval: $(REPRO)/eval/.done ## Pipeline step 2: every experiment with ddpg, pid and capaci
 $(REPRO)/eval/.done: $(REPRO)/train/policy.pt
@@ -102,8 +105,9 @@ $(REPRO)/eval/.done: $(REPRO)/train/policy.pt
 reproduce-stability: $(REPRO)/stability/.done ## Pipeline step 3: stability of the policy and the PID
 $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
 	$(TIMED) stability_ddpg -- $(BIN)/python -m valve_torchrl.stability policy=$(REPRO)/train/policy.pt \
-	  hydra.run.dir=$(REPRO)/stability/ddpg
-	$(TIMED) stability_pid -- $(BIN)/python -m valve_torchrl.stability controller=pid hydra.run.dir=$(REPRO)/stability/pid
+	  resume=true hydra.run.dir=$(REPRO)/stability/ddpg
+	$(TIMED) stability_pid -- $(BIN)/python -m valve_torchrl.stability controller=pid resume=true \
+	  hydra.run.dir=$(REPRO)/stability/pid
 	touch $@
 
 # The tracking-wear front (issue 13) of the experiments the report's headline reads, with the trained
@@ -111,11 +115,14 @@ $(REPRO)/stability/.done: $(REPRO)/train/policy.pt
 # its frontier.json is skipped; one whose frontier.json predates the policy (a retrained policy) is
 # refused, as the evaluation step refuses one, and left as it is. FRONTIER_ARGS: frontier overrides.
 FRONTIER_EXPERIMENTS := expt1_constant,expt2_benchmark,expt5_arbitrary
+# A frontier run without frontier.json (written last) was killed: its other files are partial, and
+# the app refuses a directory that holds them, so they are cleared before it runs again.
+frontier_clear = rm -f $(1)/frontier.csv $(1)/frontier.png $(1)/.frontier.partial.json
 FRONTIER_ARGS ?=
 reproduce-frontier: $(REPRO)/frontier/.done ## Pipeline step 4: the tracking-wear front of Expt-1, 2 and 5, policy overlaid
 $(REPRO)/frontier/.done: $(REPRO)/train/policy.pt
 	todo=; for e in $(subst $(comma), ,$(FRONTIER_EXPERIMENTS)); do f=$(REPRO)/frontier/$$e/frontier.json; \
-	  if test ! -f $$f; then todo=$$todo$$e,; elif test $< -nt $$f; then \
+	  if test ! -f $$f; then todo=$$todo$$e,; $(call frontier_clear,$(REPRO)/frontier/$$e); elif test $< -nt $$f; then \
 	    echo "$$f predates $< (a retrained policy?): move $(REPRO)/frontier/$$e away to redo it" >&2; exit 1; fi; \
 	done; \
 	test -z "$$todo" || $(TIMED) frontier -- $(BIN)/python -m valve_torchrl.frontier -m experiment=$${todo%,} \
@@ -163,7 +170,7 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 	  while IFS=$$'\t' read -r name dir; do printf '%s/policy.pt,' "$$dir"; done); \
 	test -n "$$policies" || { echo "no finished training run under $(SEEDS_DIR)/train" >&2; exit 1; }; \
 	todo=; for e in $(subst $(comma), ,$(SEEDS_EXPERIMENTS)); do f=$(SEEDS_DIR)/frontier/$$e/frontier.json; \
-	  if test ! -f $$f; then todo=$$todo$$e,; continue; fi; \
+	  if test ! -f $$f; then todo=$$todo$$e,; $(call frontier_clear,$(SEEDS_DIR)/frontier/$$e); continue; fi; \
 	  for p in $${policies//,/ }; do if test $$p -nt $$f; then \
 	    echo "$$f predates $$p (a seed added or retrained): move $(SEEDS_DIR)/frontier/$$e away to redraw it" >&2; \
 	    exit 1; fi; done; \

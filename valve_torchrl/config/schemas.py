@@ -442,6 +442,7 @@ class StabilityConfig:
     reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     figures: bool = True
+    resume: bool = False  # skip a finished analysis, redo an unfinished one (apps.run_stability_job)
 
 
 

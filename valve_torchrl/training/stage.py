@@ -43,7 +43,7 @@ from valve_torchrl.controllers.policy import policy_controller
 from valve_torchrl.envs.transforms import make_env, observation_affine
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
-from valve_torchrl.simulation import make_disturbances, make_plant, simulate
+from valve_torchrl.simulation import make_disturbances, make_plant, resolve_device, simulate
 from valve_torchrl.training.checkpoint import check_signature, load_checkpoint, save_checkpoint
 from valve_torchrl.training.keep import KeptAgent
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
@@ -53,6 +53,14 @@ from valve_torchrl.training.replay import (
     make_replay_buffer,
     replay_updates,
     update_options,
+)
+from valve_torchrl.training.resume import (
+    apply_learning_rates,
+    check_resume,
+    continue_to_budget,
+    learning_rates,
+    lr_keys,
+    trim_scalar_logs,
 )
 from valve_torchrl.training.state import TrainingState
 
@@ -135,6 +143,7 @@ def train_stage(
     on_round: Callable[[dict[str, Any]], None] | None = None,
     on_start: Callable[[Any], None] | None = None,
     config_dict: dict | None = None,
+    may_extend: bool = True,
 ) -> StageResult:
     """Train one stage into ``out_dir`` (``checkpoint.pt``, ``policy.pt``, ``metrics.csv``).
 
@@ -146,16 +155,22 @@ def train_stage(
         Warm start from another stage's checkpoint: networks, targets, optimiser and exploration
         state (and the replay buffer with ``carry_replay``).
     resume : bool
-        Continue from ``out_dir/checkpoint.pt`` (a killed run); a finished stage returns at once.
+        Continue from ``out_dir/checkpoint.pt`` (a killed run), after the checks of
+        ``training.resume.check_resume``; a finished stage returns at once (exporting what a kill
+        left unexported), unless its budget was raised and ``may_extend``.
     on_round : callable, optional
         Called after each round with the counters (tests interrupt runs through it).
     on_start : callable, optional
         Called with the loss module once its state is restored, before any collection.
     config_dict : dict, optional
-        The run's resolved config, stored in every checkpoint.
+        The run's resolved config, stored in every checkpoint (and checked on resume).
+    may_extend : bool
+        A finished stage may train on to a raised budget (false: a later stage started from it).
     """
     cfg, out_dir = stage.cfg, Path(out_dir)
     resumed, warm = _checkpoints_to_restore(out_dir, resume, init_from)
+    if resumed is not None:  # the same config, and its history on disk (nothing is written before)
+        check_resume(resumed, out_dir / "checkpoint.pt", config_dict)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed := cfg.seed * 1000 + stage.seed_offset)  # networks, noise and replay draws
 
@@ -169,9 +184,13 @@ def train_stage(
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
     signature = network_signature(cfg, action_spec)
+    configured_lrs = learning_rates(agent.optim)
     _restore(resumed or warm, signature, agent, rb, state, resumed=resumed is not None, carry_replay=carry_replay,
              where=out_dir / "checkpoint.pt" if resumed else init_from)
-    if resumed is not None:
+    if warm is not None:  # a warm start trains with this run's learning rates, not the source's
+        apply_learning_rates(agent.optim, configured_lrs, init_from, lr_keys(cfg.agent, configured_lrs))
+    if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
+        continue_to_budget(state, stage.episodes, f"stage {stage.name} ({out_dir})", may_extend=may_extend)
         keep.load_state_dict(resumed.get("kept"))
     face = export_face(signature)  # what policy.pt declares: head, command map, bounds, normalisation
     if state.done:
@@ -181,12 +200,14 @@ def train_stage(
 
     # Create the collector, the loggers and the update
     collector = make_collector(env, agent.policy, cfg.agent.collect_steps, cfg.env.episode_steps,
-                               rounds_left=_rounds(stage.episodes, cfg.env.num_envs) - state.rounds,
+                               rounds_left=_rounds(stage.episodes - state.episodes, cfg.env.num_envs),
                                warmup_frames=max(0, cfg.agent.warmup_frames - state.frames))
     if resumed is not None:  # after the collector's own first reset, as in the uninterrupted run
         torch.set_rng_state(resumed["rng"]["torch"])
         env.base_env.rng.set_state(resumed["rng"]["env"])
     writer = MetricsWriter(out_dir / "metrics.csv", metrics_columns(agent.loss_names), keep_rows=state.episodes)
+    if resumed is not None:  # the scalars of episodes past the checkpoint are logged again below
+        trim_scalar_logs(out_dir / "logs", state.episodes)
     logger = make_logger(cfg.logger, out_dir, f"{stage.name}_s{cfg.seed}")
     bar = _progress(cfg.train.progress, stage.episodes, state.episodes, stage.name)
     update = make_update(agent, cfg.agent.grad_clip, cfg.agent.compile, **update_options(rb))
@@ -210,8 +231,7 @@ def train_stage(
                 on_round(state.state_dict())
 
     # Export the kept policy (the last agent, or train.keep's) and the stage's summary
-    agent.export(out_dir / "policy.pt", action_spec=action_spec, agent_dt=cfg.agent.dt, actor=keep.actor(agent.actor),
-                 obs_loc=face["loc"], obs_scale=face["scale"], **_declared(face))
+    _export(out_dir, agent, keep, action_spec, cfg, face)
     _write_stage_json(out_dir, stage, state, keep)
     return _result(out_dir, state, keep)
 
@@ -359,10 +379,11 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
 
 
 def _validation(actor, cfg: TrainConfig, action_spec, face: dict) -> dict[str, float]:
-    """The fixed validation scenario: a step on the stage's plant (at rest, no bias), with ``actor``."""
+    """The fixed validation scenario: a step on the stage's plant (at rest, no bias), with ``actor``,
+    on ``sim.device``."""
     t = cfg.train
     module = exported_module(actor, action_spec=action_spec, agent_dt=cfg.agent.dt, **face)
-    plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt)
+    plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt, device=resolve_device(cfg.sim.device))
     res = simulate(plant, policy_controller(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
                    h=cfg.sim.dt, duration=t.validation_duration, seed=0, y0=t.validation_y0, step_response=True)
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
@@ -475,11 +496,30 @@ def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: Trai
 
 def _already_finished(stage: StageSpec, state: TrainingState, agent: Agent, action_spec, out_dir: Path,
                       keep: KeptAgent, face: dict) -> StageResult:
+    """A finished stage's result; what a kill after its final checkpoint left unwritten is exported now.
+
+    The final checkpoint is written before ``policy.pt`` and ``stage.json``; the agent (and the kept
+    actor) restored from it is the one that would have exported them, so they come out as they would have.
+    """
     log.info("stage %s already finished (%s)", stage.name, state.reason)
     if not state.validation:  # checkpoints from before the final validation
         state.validation = {"episode": state.episodes, **_validation(keep.actor(agent.actor), stage.cfg, action_spec,
                                                                      face)}
+    missing = [name for name in ("policy.pt", "stage.json") if not (out_dir / name).is_file()]
+    if "policy.pt" in missing:
+        _export(out_dir, agent, keep, action_spec, stage.cfg, face)
+    if "stage.json" in missing:
+        _write_stage_json(out_dir, stage, state, keep)
+    if missing:
+        log.warning("stage %s: finished, but %s had not been written (killed after its final checkpoint); "
+                    "exported from that checkpoint now", stage.name, " and ".join(missing))
     return _result(out_dir, state, keep)
+
+
+def _export(out_dir: Path, agent: Agent, keep: KeptAgent, action_spec, cfg: TrainConfig, face: dict) -> None:
+    """``policy.pt``: the kept policy (the last agent, or ``train.keep``'s) behind its declared face."""
+    agent.export(out_dir / "policy.pt", action_spec=action_spec, agent_dt=cfg.agent.dt, actor=keep.actor(agent.actor),
+                 obs_loc=face["loc"], obs_scale=face["scale"], **_declared(face))
 
 
 def _write_stage_json(out_dir: Path, stage: StageSpec, state: TrainingState, keep: KeptAgent) -> None:
