@@ -130,16 +130,27 @@ def test_a_checkpoint_from_before_the_reading_keys_still_warm_starts(app_cfg, tm
         run_training(app_cfg("train", [*AUTHOR, "train.episodes=1", f"init_from={tmp_path / 'old.pt'}"]), tmp_path / "c")
 
 
-@pytest.mark.parametrize(("reading", "x_end"), [("paper_text", 100.0 - 3.524), ("author_code", 120.0 - 3.524)])
-def test_the_evaluation_valve_follows_valve_clip_and_starts_at_rest(reading, x_end, app_cfg, tmp_path):
+@pytest.mark.parametrize(("reading", "u", "x_end"), [("paper_text", 100.0, 100.0 - 3.524),
+                                                     ("author_code", 120.0, 120.0 - 3.524)])
+def test_the_evaluation_valve_follows_valve_clip_and_starts_at_rest(reading, u, x_end, app_cfg, tmp_path):
     plan = app_cfg("evaluate", [f"reading={reading}", "experiment=expt1_constant", "controller=open_loop",
-                                "controller.u=120", "sim.duration=50", "figures=false", "noise=none"])
+                                f"controller.u={u}", "sim.duration=50", "figures=false", "noise=none"])
     run_evaluation(plan, tmp_path)
     lines = (tmp_path / "trace.csv").read_text().splitlines()
     cols = lines[0].split(",")
     first, last = dict(zip(cols, lines[1].split(","), strict=True)), dict(zip(cols, lines[-1].split(","), strict=True))
     assert float(first["y"]) == 0.0  # Expt-1 starts at rest at y0 = 0: no bias in the evaluation
-    assert float(last["x"]) == pytest.approx(x_end, abs=1e-9)  # 120 % commanded: clipped to 100, or not
+    assert float(last["x"]) == pytest.approx(x_end, abs=1e-9)  # the valve stops fS short of the command
+
+
+def test_a_command_past_the_travel_is_refused_where_the_valve_clips(app_cfg, tmp_path):
+    # Under the paper's clipped valve a 120 % open-loop command is a mistake (issue 18: refused,
+    # naming the key, nothing written); the author's unclipped valve takes it (above).
+    plan = app_cfg("evaluate", ["reading=paper_text", "experiment=expt1_constant", "controller=open_loop",
+                                "controller.u=120", "sim.duration=50", "figures=false", "noise=none"])
+    with pytest.raises(ConfigError, match=r"^controller\.u must be in \[0, 100\]"):
+        run_evaluation(plan, tmp_path)
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize(("override", "match"), [
@@ -150,7 +161,7 @@ def test_the_evaluation_valve_follows_valve_clip_and_starts_at_rest(reading, x_e
     ("train.keep=best", r"train\.keep must be one of \['last', 'first_above'\]"),
     ("valve.boundary=slip", r"valve\.boundary must be one of \['stick', 'zero'\], got 'slip'"),
     ("reward.min_flow=150", r"reward\.min_flow must be < reward\.max_flow = 120"),
-    ("train.keep_window=0", r"train\.keep_window must be >= 1 episode"),
+    ("train.keep_window=0", r"train\.keep_window must be >= 1 \(episodes\)"),
 ])
 def test_bad_reading_keys_are_refused_naming_the_key_and_nothing_written(override, match, app_cfg, tmp_path):
     with pytest.raises(ConfigError, match=match):

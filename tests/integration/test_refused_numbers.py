@@ -11,6 +11,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from valve_torchrl.agents.export import export_face
 from valve_torchrl.config import ConfigError
 from valve_torchrl.evaluation import run_evaluation
 from valve_torchrl.training.curriculum import run_training
@@ -80,7 +81,7 @@ def test_a_validation_key_is_checked_in_every_stage_before_the_first_trains(app_
     ("reference.scale=-1", r"^reference.scale must be > 0 .*, got -1.0"),  # was accepted
     ("grade.L=inf", r"^grade.L must be a finite number >= 0 s"),  # plant.L follows it: named as given
     ("controller=capaci controller.a=inf", r"^controller.a must be a finite number > 1"),
-    ("controller=open_loop controller.u=150", r"^controller.u must be in \[0, 100\]"),
+    ("controller=open_loop controller.u=150", r"^controller.u must be in \[0, 100\] \(% open; valve.clip=false admits any\), got 150"),
     ("controllers=[pid,capaci] controller.Kd=nan", r"^controller.Kd must be a finite number, got nan"),
     ("zooms=[[100.0,50.0]]", r"^zooms\[0\] must be \[t0, t1\] with t0 < t1"),
     pytest.param("sim.device=cuda", r"^sim.device is 'cuda', but torch finds no CUDA device", marks=NO_CUDA),
@@ -103,7 +104,8 @@ def test_training_validates_on_sim_device(app_cfg, monkeypatch):
     monkeypatch.setattr(stage, "make_plant", lambda *a, device=None, **k: asked.append(device) or real(*a, device=device, **k))
     env = stage.make_stage_env(spec.cfg, 0)
     agent = stage.make_agent(spec.cfg.agent, spec.cfg.exploration, env.action_spec_unbatched)
-    val = stage._validation(agent.actor, spec.cfg, env.action_spec_unbatched)
+    face = export_face(stage.network_signature(spec.cfg, env.action_spec_unbatched))
+    val = stage._validation(agent.actor, spec.cfg, env.action_spec_unbatched, face)
     assert asked == ["auto", torch.device("cpu")] and val["iae"] > 0
 
 

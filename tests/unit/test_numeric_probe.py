@@ -80,6 +80,7 @@ CROSS_KEY = {
     ("reward.clip", ...): "reward.clip must be null or [low, high] with low < high",
     ("prbs.high", 0): "prbs.high must be > prbs.low",
     ("prbs.start", 0): "prbs.start must be null or in [prbs.low, prbs.high]",
+    ("controller.u", -1): "controller.u must be in [0, 100] (% open; valve.clip=false admits any)",
 }
 USED: set = set()
 

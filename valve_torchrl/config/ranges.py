@@ -163,7 +163,9 @@ RANGES: dict[type, dict[str, Range]] = {
     # controllers
     PIDConfig: {"Kp": FINITE, "Ki": FINITE, "Kd": FINITE, "N": gt(0, "1/s", "the derivative filter"),
                 "dt": SECONDS, "u_min": FINITE, "u_max": FINITE},
-    OpenLoopConfig: {"u": between(0, 100, why="% open"), "dt": SECONDS},
+    # Any finite command in %: under valve.clip=true the valve clips it to [0, 100]; the author's
+    # reading (valve.clip=false) lets a command past the travel through, and the tests drive it there.
+    OpenLoopConfig: {"u": FINITE, "dt": SECONDS},
     PolicyControllerConfig: {"dt": SECONDS},
     CapaciConfig: {"fS_hat": ge(0, why="%"), "fD_hat": ge(0, why="%"), "k_hat": gt(0, why="flow per % open"),
                    "a": gt(1, why="the first move must exceed fS_hat"), "rest_window_s": SECONDS,

@@ -21,6 +21,7 @@ from valve_torchrl.config.schemas import (
     EvaluateConfig,
     ExplorationConfig,
     NoiseConfig,
+    OpenLoopConfig,
     PlantConfig,
     RewardConfig,
     SimConfig,
@@ -169,13 +170,15 @@ def validate_train(cfg: TrainConfig) -> None:
         raise ConfigError("curriculum.stages must hold at least one stage, got an empty list")
 
 
-def validate_controller(ctrl, sim_dt: float, key: str = "controller") -> None:
+def validate_controller(ctrl, sim_dt: float, key: str = "controller", valve_clip: bool = True) -> None:
     """A typed controller option (``controllers.controller_config``): its numbers and output limits.
 
     ``key`` names it in errors: ``controller`` for the composed option, or e.g.
     ``controllers[capaci]`` for another option of ``controllers=[...]``.
     """
     check_ranges(ctrl, f"{key}.")
+    if valve_clip and isinstance(ctrl, OpenLoopConfig):  # the author's unclipped valve takes any command
+        require(0 <= ctrl.u <= 100, f"{key}.u", "in [0, 100] (% open; valve.clip=false admits any)", ctrl.u)
     if getattr(ctrl, "saturate", False):
         require(ctrl.u_min < ctrl.u_max, f"{key}.u_min", f"< {key}.u_max = {ctrl.u_max} %", ctrl.u_min)
     dt = getattr(ctrl, "dt", None)
@@ -202,4 +205,5 @@ def validate_evaluate(cfg: EvaluateConfig, controllers=None) -> None:
         require(len(zoom) == 2 and zoom[0] < zoom[1], f"zooms[{i}]", "[t0, t1] with t0 < t1 (s)", zoom)
     composed = getattr(cfg.controller, "name", None)
     for name, ctrl in (controllers or {}).items():
-        validate_controller(ctrl, cfg.sim.dt, "controller" if name == composed else f"controllers[{name}]")
+        validate_controller(ctrl, cfg.sim.dt, "controller" if name == composed else f"controllers[{name}]",
+                            valve_clip=cfg.valve.clip)
