@@ -21,12 +21,21 @@ In one run, on the same replay contents:
 - ``training``: frames/s and updates/s of ``train_stage`` on grade I.1 at UTD 1 and at the default
   UTD, at the config's torch threads (1), compile warm.
 
+Per algorithm (``algo=ddpg|td3|sac``, ``--only algorithms`` runs this part alone and writes
+``results/train_throughput_algorithms.json``): the project's update (``make_agent`` and
+``make_update`` on the fast path, compiled, the replay drawn in blocks) beside a plain TorchRL
+loop for the same loss, as TorchRL's ``sota-implementations`` write it (``rb.sample`` per
+update, the eager loss, one ``Adam`` per network, ``clip_grad_norm_``, ``SoftUpdate``; TD3 with
+its delayed actor and target update, SAC with one backward of the three losses), both at
+training's 1 thread and interleaved, on the same replay contents and the paper's networks.
+
 Target (SPEC section 6): >= 1000 updates/s on 2 cores; references on this machine class:
 Stable-Baselines3 DDPG about 450/s, a plain TorchRL DDPGLoss loop about 375/s.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import tempfile
 import time
@@ -37,10 +46,11 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.objectives import SoftUpdate
 
-from valve_torchrl.agents.builder import DDPG_KEYS, update_fn
+from valve_torchrl.agents.builder import DDPG_KEYS, UpdatePhase, make_agent, make_update, update_fn
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
-from valve_torchrl.agents.fast_path import FusedAdamStep
-from valve_torchrl.config import GradeConfig, TrainConfig, ValveConfig
+from valve_torchrl.agents.sac import make_sac_actor, make_sac_loss
+from valve_torchrl.agents.td3 import make_td3_loss
+from valve_torchrl.config import ALGO_SCHEMAS, AgentConfig, ExplorationConfig, GradeConfig, TrainConfig, ValveConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.replay import replay_updates
 from valve_torchrl.training.stage import StageSpec, train_stage
@@ -96,11 +106,12 @@ def _lever_loop(rb, *, fused_adam: bool, fused_soft: bool, block: bool, compile:
     soft = fsoft if fused_soft else SoftUpdate(loss, tau=1e-3)
     if fused_adam:
         optim = torch.optim.Adam([{"params": ap, "lr": 1e-4}, {"params": cp, "lr": 1e-3}], fused=True)
-        optim = FusedAdamStep(optim) if short_adam else optim
     else:
         optim = _TwoAdam(ap, cp)
-    update = update_fn(loss, ("loss_actor", "loss_value"), DDPG_KEYS, optim, soft, [ap, cp], 1.0, compile=compile,
-                       tensor_guards=tensor_guards, fused_clip=short_adam, cpp_wrapper=cpp_wrapper)
+    names = ("loss_actor", "loss_value")
+    phase = UpdatePhase(forward=loss, loss_names=names, clip=[ap, cp])
+    update = update_fn((phase,), names, DDPG_KEYS, optim, soft, 1.0, compile=compile, tensor_guards=tensor_guards,
+                       fused_clip=short_adam, fused_adam_step=short_adam, cpp_wrapper=cpp_wrapper)
     # As training draws them: a block of 125 updates (utd 0.25 of a 500-frame collector batch) at once,
     # or one rb.sample per update.
     state = {"it": iter(())}
@@ -158,6 +169,98 @@ def _rates(steps: dict, n: int = N_UPDATES, repeats: int = REPEATS) -> dict:
             for name, t in times.items()}
 
 
+def _plain_algorithm_loop(rb, algo: str):
+    """One update of ``algo`` as TorchRL's sota-implementations write it, on the paper's networks."""
+    torch.manual_seed(0)
+    spec = ValveEnv(batch_size=[1]).action_spec_unbatched
+    if algo == "ddpg":
+        return _plain_loop(rb)
+    critics = [make_critic([50, 25], 25) for _ in range(2)]
+    if algo == "td3":
+        actor = make_actor(spec, [3], "tanh")
+        loss, soft = make_td3_loss(actor, critics, spec, 0.9, 1e-3, policy_noise=0.2, noise_clip=0.5, fast_path=False)
+    else:
+        actor = make_sac_actor(spec, [3], "tanh", 3)
+        loss, soft = make_sac_loss(actor, critics, spec, 0.9, 1e-3, alpha_init=1.0, fixed_alpha=False,
+                                   target_entropy=None, fast_path=False)
+    ap, cp = list(loss.actor_network_params.values(True, True)), list(loss.qvalue_network_params.values(True, True))
+    oa, oc = torch.optim.Adam(ap, lr=1e-4), torch.optim.Adam(cp, lr=1e-3)
+    o_alpha = torch.optim.Adam([loss.log_alpha], lr=3e-4) if algo == "sac" else None
+    counter = [0]
+
+    def td3_step():  # sota-implementations/td3/td3.py: critic every update, actor and targets every 2nd
+        counter[0] += 1
+        sample = rb.sample(BATCH)
+        q_loss, _ = loss.value_loss(sample)
+        q_loss.backward()
+        torch.nn.utils.clip_grad_norm_(cp, 1.0)
+        oc.step(), oc.zero_grad()
+        if counter[0] % 2 == 0:
+            actor_loss, _ = loss.actor_loss(sample)
+            actor_loss.backward()
+            torch.nn.utils.clip_grad_norm_(ap, 1.0)
+            oa.step(), oa.zero_grad()
+            soft.step()
+
+    def sac_step():  # sota-implementations/sac/sac.py: one backward of the three losses
+        out = loss(rb.sample(BATCH))
+        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        torch.nn.utils.clip_grad_norm_(ap, 1.0)
+        torch.nn.utils.clip_grad_norm_(cp, 1.0)
+        for o in (oa, oc, o_alpha):
+            o.step(), o.zero_grad()
+        soft.step()
+
+    return td3_step if algo == "td3" else sac_step
+
+
+def _project_algorithm_loop(rb, algo: str):
+    """One update of ``algo`` as training runs it: ``make_agent`` + ``make_update``, fast path, compiled."""
+    torch.manual_seed(0)
+    spec = ValveEnv(batch_size=[1]).action_spec_unbatched
+    agent = make_agent(AgentConfig(), ExplorationConfig(), spec, fast_path=True, algo=ALGO_SCHEMAS[algo](), obs_dim=3)
+    update = make_update(agent, 1.0, True)
+    state = {"it": iter(())}
+
+    def step():
+        try:
+            next(state["it"])
+        except StopIteration:
+            state["it"] = replay_updates(rb, update, 125, BATCH, agent.in_keys, blocks=True)
+            next(state["it"])
+
+    return step
+
+
+def algorithms(rb, threads: int) -> dict:
+    """Updates/s of each algorithm, the project's update beside the plain TorchRL loop, interleaved."""
+    steps, first_call = {}, {}
+    for algo in ALGO_SCHEMAS:
+        for kind, build in (("plain TorchRL", _plain_algorithm_loop), ("project", _project_algorithm_loop)):
+            name = f"{algo}: {kind}, {threads} thread"
+            with _torch_threads(threads):
+                t0 = time.perf_counter()
+                step = build(rb, algo)
+                step()  # the first call compiles
+                first_call[name] = time.perf_counter() - t0
+            steps[name] = _at_threads(step, threads)
+    results = _rates(steps)
+    summary = {}
+    print(f"{'algorithm, variant':32s} {'updates/s':>10s} {'ms/update':>10s} {'first call s':>13s}")
+    for name in steps:
+        results[name]["first_call_s"] = first_call[name]
+        r = results[name]
+        print(f"{name:32s} {r['updates_per_s']:10.0f} {r['ms_per_update']:10.3f} {first_call[name]:13.1f}")
+    for algo in ALGO_SCHEMAS:
+        project = results[f"{algo}: project, {threads} thread"]["updates_per_s"]
+        plain = results[f"{algo}: plain TorchRL, {threads} thread"]["updates_per_s"]
+        summary[algo] = {"updates_per_s": project, "plain_torchrl_updates_per_s": plain, "speedup_vs_plain": project / plain}
+        print(f"{algo}: project {project:.0f}/s, plain TorchRL {plain:.0f}/s ({project / plain:.2f}x)")
+    results["summary"] = summary
+    results["threads"] = threads
+    return results
+
+
 def _training(utd: float, episodes: int = 100) -> dict:
     cfg = TrainConfig()  # grade I.1's plant, as the app composes grade=I_1
     cfg.grade = GradeConfig(name="I_1", L=0.1, friction=0.1, episodes=episodes)
@@ -178,8 +281,15 @@ def _training(utd: float, episodes: int = 100) -> dict:
 
 
 def main() -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", choices=("all", "levers", "algorithms"), default="all")
+    only = parser.parse_args().only
     setup()
     rb = _replay()
+    if only in ("all", "algorithms"):
+        write_results("train_throughput_algorithms", algorithms(rb, TrainConfig().threads))
+        if only == "algorithms":
+            return {}
     levers = [
         ("project structure, no levers", dict(fused_adam=False, fused_soft=False, block=False, compile=False)),
         ("+ fused Adam", dict(fused_adam=True, fused_soft=False, block=False, compile=False)),

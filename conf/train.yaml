@@ -10,6 +10,8 @@ defaults:
   - reward: hybrid
   - agent: ddpg_paper
   - exploration: ou
+  - algo: ddpg            # ddpg | td3 | sac: the loss and its update (conf/algo/); after exploration:
+                           # algo=sac overrides it to none (explicit exploration=... still wins)
   - logger: csv
   - curriculum: single
   - sweep: null            # a sensitivity sweep of conf/sweep/, for -m: sweep=reward_scale
@@ -47,7 +49,7 @@ hydra:
       _target_: valve_torchrl.apps.RunGuard
       app: train
   run:
-    dir: runs/train/${curriculum.name}_${grade.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: runs/train/${curriculum.name}_${grade.name}_${algo.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:  # every job of a multirun in its own directory, named by its overrides, e.g.
           # 3_reward:hybrid_x10+seed:0 (no '=' or ',': the path works unquoted in policy=...)
     dir: runs/multirun/${now:%Y-%m-%d_%H-%M-%S}

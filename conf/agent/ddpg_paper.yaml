@@ -1,9 +1,9 @@
-# The paper's DDPG (its hyperparameter table and the author's code).
+# The paper's DDPG networks and settings (its hyperparameter table and the author's code); the
+# algorithm is the algo= group (ddpg by default), and TD3 and SAC train the same networks.
 defaults:
   - base_agent
   - _self_
 name: ddpg_paper
-algo: ddpg              # the loss and its networks (agents/builder.py ALGORITHMS)
 dt: 1.0                 # agent sample time Ts, s
 actor:
   hidden: [3]           # obs -> FC(3) -> tanh -> FC(1) -> tanh
@@ -27,3 +27,7 @@ fast_path: true         # the update's private-API fast paths (agents/fast_path.
                         # Adam.step, SoftUpdate and rb.sample per update, the same numbers
 sampler:                # the replay sampler (hydra.utils.instantiate), e.g. torchrl.data.PrioritizedSampler
   _target_: torchrl.data.RandomSampler
+caps:                   # CAPS smoothness terms in the actor loss (Mysore et al. 2021); all 0: off
+  lambda_t: 0.0         # lambda_t ||pi(s_t) - pi(s_t+1)||, pi the deterministic action in [-1, 1]
+  lambda_s: 0.0         # lambda_s ||pi(s) - pi(s~)||, s~ ~ N(s, sigma_s^2)
+  sigma_s: 0.0          # in normalised observation units (env.obs_scale: 0.04 = 1 flow unit of y and e)

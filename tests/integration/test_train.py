@@ -156,7 +156,7 @@ def test_evaluate_runs_the_trained_policy_beside_the_pid(app_cfg, tmp_path):
     ("reward.kind=quadratic", "reward.kind"),
     ("exploration.kind=pink", "exploration.kind"),
     ("logger.kind=tensorboardx", "logger.kind"),
-    ("agent.algo=ppo", "agent.algo"),
+    ("algo.name=ppo", "algo.name"),
     ("agent.actor.head=softsign", "agent.actor.head"),
     ("plant.kind=soft_foptd", "plant.kind"),
 ])
@@ -196,7 +196,7 @@ def test_another_torchrl_sampler_trains_through_the_buffer(app_cfg, tmp_path):
 
 
 def test_a_checkpoint_from_before_the_algo_and_head_keys_still_loads(app_cfg, tmp_path):
-    """Checkpoints written before agent.algo and agent.actor.head existed imply ddpg and tanh."""
+    """Checkpoints written before the signature's algo and actor_head existed imply ddpg and tanh."""
     short = [*TINY, "train.episodes=10"]
     run_training(app_cfg("train", short), tmp_path / "a")
     old = load_checkpoint(tmp_path / "a" / "checkpoint.pt")

@@ -1,49 +1,100 @@
-"""``make_agent``: the trainable agent of an ``agent=`` config, generic over its loss (``agent.algo``).
+"""``make_agent``: the trainable agent of the ``agent=`` and ``algo=`` configs, generic over its loss.
 
 An :class:`Agent` is everything training touches of an algorithm: the actor (exported as
 ``policy.pt``), the exploratory policy the collector runs and its noise, the TorchRL loss module
-with its target networks and their updater, and one optimiser with a parameter group per network.
-``state_dict``/``load_state_dict`` cover all of it (the checkpoint's ``loss``, ``optim`` and
-``exploration`` entries), and :func:`make_update` builds one gradient update for any loss module
-whose outputs named ``agent.loss_names`` sum to the objective. The recipe
-(``training.stage.train_stage``) talks to this face only, so the seams of the open issues are:
+with its target networks and their updater, one optimiser with a parameter group per network,
+and the update's phases. ``state_dict``/``load_state_dict`` cover all of it (the checkpoint's
+``loss``, ``optim`` and ``exploration`` entries), and :func:`make_update` builds one gradient
+update from the phases. The recipe (``training.stage.train_stage``) talks to this face only.
 
-- another algorithm (``agent.algo=td3|sac``): a builder registered in ``ALGORITHMS`` that returns
-  an ``Agent`` with its loss (``TD3Loss``, ``SACLoss``), its ``loss_names``, its parameter groups
-  (each clipped on its own) and the actor to export;
-- another actor head (the author-code reading's linear head): ``agents.ddpg.ACTOR_HEADS``;
-- N agents in one process: an ``Agent`` whose modules hold stacked parameters behind the same
-  face (``policy``, ``loss``, ``param_groups``, ``state_dict``).
+The algorithms (``algo=``, ``ALGORITHMS``), each on TorchRL's loss:
+
+========  ============  ==========================================  ===============================
+``algo``  loss          networks                                    update phases
+========  ============  ==========================================  ===============================
+ddpg      ``DDPGLoss``  actor, critic, both with targets            one: actor + critic, then targets
+td3       ``TD3Loss``   actor, 2 critics, all with targets          critic every update; actor and
+                                                                    targets every ``policy_delay``-th
+sac       ``SACLoss``   ``TanhNormal`` actor, 2 critics (targets),  one: actor + critics + alpha,
+                        ``log alpha``                               then the critics' targets
+========  ============  ==========================================  ===============================
+
+What TD3 and SAC need beyond the DDPG path (the seams for N agents stacked behind this face):
+two critics (``TD3Loss``/``SACLoss`` stack them, ``qvalue_network_params`` has a leading 2),
+the actor delay (``UpdatePhase.every``, counted from ``make_update(first_update=...)``, which
+the recipe sets from the checkpointed update count), a third optimiser group for ``log alpha``
+(SAC, at ``algo.lr_alpha``, not gradient-clipped), an optimiser step per phase over its own
+groups (``UpdatePhase.groups``), and the algorithm's own signature entries (``Agent.signature``).
+CAPS (``agent.caps``) adds its terms to the phase holding the actor loss, for every algorithm.
+
+Other seams: another actor head (the author-code reading's linear head): ``agents.ddpg.ACTOR_HEADS``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
+from valve_torchrl.agents.caps import CAPSRegularizer, DeterministicAction, make_caps
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_exploration, make_loss
 from valve_torchrl.agents.export import export_policy
 from valve_torchrl.agents.fast_path import FusedAdamStep, clip_grad_norms_
-from valve_torchrl.config import AgentConfig, ExplorationConfig
-from valve_torchrl.registry import Registry
+from valve_torchrl.agents.sac import make_sac_actor, make_sac_loss
+from valve_torchrl.agents.td3 import make_td3_loss
+from valve_torchrl.config import AgentConfig, AlgoConfig, ExplorationConfig
+from valve_torchrl.registry import ConfigError, Registry
 
-__all__ = ["ALGORITHMS", "DDPG_KEYS", "Agent", "make_agent", "make_update", "update_fn"]
+__all__ = ["ACTORS", "ALGORITHMS", "DDPG_KEYS", "TRANSITION_KEYS", "Agent", "UpdatePhase", "make_agent",
+           "make_update", "update_fn"]
 
-#: The batch entries ``DDPGLoss`` reads, in the order the update takes them.
-DDPG_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
-             ("next", "terminated"))
+#: The batch entries the three losses read, in the order the update takes them.
+TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
+                   ("next", "terminated"))
+DDPG_KEYS = TRANSITION_KEYS  # the name the DDPG path knew them by
+
+
+@dataclass
+class UpdatePhase:
+    """One optimiser step within a gradient update.
+
+    Attributes
+    ----------
+    forward : callable
+        ``batch -> mapping`` holding at least ``loss_names`` (a TorchRL loss module, or one of its
+        partial losses); with ``td_error`` it also writes the batch's ``"td_error"`` into it.
+    loss_names : tuple of str
+        The outputs summed into the phase's objective, in that order.
+    clip : list of list of Tensor
+        The networks whose gradients it clips, each to ``agent.grad_clip`` on its own.
+    groups : tuple of int, optional
+        The optimiser's parameter groups it steps; ``None``: all.
+    every : int
+        It runs on the updates whose (1-based) index is a multiple of ``every`` (TD3's delay).
+    target_update : bool
+        The soft target update follows it.
+    td_error : bool
+        Its forward scores the batch (``"td_error"``) for a prioritized sampler.
+    """
+
+    forward: Callable[[TensorDictBase], Mapping]
+    loss_names: tuple[str, ...]
+    clip: list[list[torch.Tensor]]
+    groups: tuple[int, ...] | None = None
+    every: int = 1
+    target_update: bool = True
+    td_error: bool = True
 
 
 @dataclass
 class Agent:
     """An algorithm's trainable parts behind one face (see the module doc)."""
 
-    actor: nn.Module  # observation -> action, deterministic: what policy.pt exports
+    actor: nn.Module  # observation -> action; its deterministic mode is what policy.pt exports
     policy: nn.Module  # the exploratory policy the collector runs (actor, then noise)
     noise: nn.Module  # the exploration module; ``noise.step(frames)`` decays it
     loss: nn.Module  # the TorchRL loss module, target networks included
@@ -51,8 +102,16 @@ class Agent:
     optim: torch.optim.Optimizer
     param_groups: list[list[torch.Tensor]]  # one per network, each gradient-clipped on its own
     in_keys: tuple  # the batch entries the loss reads, in the update's argument order
-    loss_names: tuple[str, ...]  # the loss outputs summed into the objective
+    loss_names: tuple[str, ...]  # the loss outputs the update reports (metrics.csv's loss columns)
     fast_path: bool = True  # the update's private-API fast paths (agents.fast_path)
+    phases: tuple[UpdatePhase, ...] | None = None  # None: one phase, ``loss`` summed over ``loss_names``
+    signature: dict = field(default_factory=dict)  # the algorithm's structure a checkpoint must match
+
+    def update_phases(self) -> tuple[UpdatePhase, ...]:
+        """The update's phases (DDPG's one phase when ``phases`` is unset)."""
+        if self.phases is not None:
+            return self.phases
+        return (UpdatePhase(forward=self.loss, loss_names=self.loss_names, clip=self.param_groups),)
 
     def state_dict(self) -> dict:
         """The checkpoint's ``loss`` (networks and targets), ``optim`` and ``exploration`` entries."""
@@ -65,19 +124,59 @@ class Agent:
         self.noise.load_state_dict(state["exploration"])
 
     def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float) -> Path:
-        """Write the actor as ``policy.pt`` (``agents.export``)."""
+        """Write the actor's deterministic mode as ``policy.pt`` (``agents.export``)."""
         return export_policy(self.actor, obs_loc, obs_scale, action_spec, agent_dt, path)
 
 
-#: ``agent.algo`` -> ``builder(agent_cfg, exploration_cfg, action_spec, fast_path) -> Agent``.
-ALGORITHMS: Registry[Callable[..., Agent]] = Registry("agent.algo")
+#: ``algo.name`` -> ``builder(agent_cfg, algo_cfg, exploration_cfg, action_spec, *, fast_path, obs_dim) -> Agent``.
+ALGORITHMS: Registry[Callable[..., Agent]] = Registry("algo.name")
+#: ``algo.name`` -> ``actor(action_spec, agent.actor config, obs_dim)``: the one map from a run's (or a
+#: checkpoint signature's) algorithm to its actor factory (``agents.rebuild`` uses it too).
+ACTORS: Registry[Callable[..., nn.Module]] = Registry("algo.name")
+
+
+@ACTORS.register("ddpg")
+@ACTORS.register("td3")
+def _deterministic_actor(action_spec, actor_cfg, obs_dim: int) -> nn.Module:
+    return make_actor(action_spec, actor_cfg.hidden, actor_cfg.activation, obs_dim=obs_dim, head=actor_cfg.head)
+
+
+@ACTORS.register("sac")
+def _sac_actor(action_spec, actor_cfg, obs_dim: int) -> nn.Module:
+    if actor_cfg.head != "tanh":
+        raise ConfigError(f"agent.actor.head must be 'tanh' with algo=sac (its TanhNormal bounds the action to the "
+                          f"spec), got {actor_cfg.head!r}")
+    return make_sac_actor(action_spec, actor_cfg.hidden, actor_cfg.activation, obs_dim)
+
+
+def _critics(agent: AgentConfig, obs_dim: int, act_dim: int, n: int) -> list[nn.Module]:
+    """``n`` critics of the paper's shape, each built (and initialised) on its own."""
+    return [make_critic(agent.critic.state_cells, agent.critic.action_cells, obs_dim=obs_dim, act_dim=act_dim)
+            for _ in range(n)]
+
+
+class _WithCAPS:
+    """A phase's forward with the CAPS terms added to its outputs (``agents.caps``)."""
+
+    def __init__(self, forward: Callable[[TensorDictBase], Mapping], caps: CAPSRegularizer):
+        self.forward, self.caps = forward, caps
+
+    def __call__(self, batch: TensorDictBase) -> dict:
+        out = self.forward(batch)
+        return {**dict(out.items()), **self.caps(batch)}
+
+
+def _caps_terms(actor, agent: AgentConfig) -> tuple[CAPSRegularizer | None, tuple[str, ...]]:
+    caps = make_caps(DeterministicAction(actor), agent.caps)
+    return caps, (caps.loss_names if caps is not None else ())
 
 
 @ALGORITHMS.register("ddpg")
-def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool) -> Agent:
+def _ddpg(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, action_spec, *, fast_path: bool,
+          obs_dim: int) -> Agent:
     """The paper's DDPG: actor, two-path critic, ``DDPGLoss``, OU noise, one Adam for both."""
-    actor = make_actor(action_spec, agent.actor.hidden, agent.actor.activation, head=agent.actor.head)
-    critic = make_critic(agent.critic.state_cells, agent.critic.action_cells)
+    actor = ACTORS.get("ddpg")(action_spec, agent.actor, obs_dim)
+    critic, = _critics(agent, obs_dim, action_spec.shape[-1], 1)
     loss, target_updater = make_loss(actor, critic, agent.gamma, agent.tau, fast_path=fast_path)
     policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
                                      exploration.decay, theta=exploration.theta, dt=agent.dt)
@@ -86,49 +185,135 @@ def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_
     critic_params = list(loss.value_network_params.values(True, True))
     optim = torch.optim.Adam([{"params": actor_params, "lr": agent.lr_actor},
                               {"params": critic_params, "lr": agent.lr_critic}], fused=True)
+    names = ("loss_actor", "loss_value")
+    caps, caps_names = _caps_terms(actor, agent)
+    phases = None if caps is None else (  # without CAPS: the default phase, today's update exactly
+        UpdatePhase(forward=_WithCAPS(loss, caps), loss_names=(*names, *caps_names), clip=[actor_params, critic_params]),)
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
-                 param_groups=[actor_params, critic_params], in_keys=DDPG_KEYS,
-                 loss_names=("loss_actor", "loss_value"), fast_path=fast_path)
+                 param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
+                 loss_names=(*names, *caps_names), fast_path=fast_path, phases=phases)
 
 
-def make_agent(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool = True) -> Agent:
-    """The agent of ``agent.algo`` (a name of ``ALGORITHMS``) for an env's unbatched action spec."""
-    return ALGORITHMS.get(agent.algo)(agent, exploration, action_spec, fast_path)
+class _TD3Critic:
+    """TD3's critic phase: ``TD3Loss.value_loss``, the batch scored as ``TD3Loss.forward`` scores it."""
+
+    def __init__(self, loss):
+        self.loss = loss
+
+    def __call__(self, batch: TensorDictBase) -> dict:
+        loss_qvalue, metadata = self.loss.value_loss(batch)
+        batch.set("td_error", metadata["td_error"].detach().max(0)[0])  # the larger of the two critics'
+        return {"loss_qvalue": loss_qvalue}
 
 
-def make_update(agent: Agent, grad_clip: float, compile: bool, *, extra_keys: tuple = (), td_error: bool = False):
-    """One gradient update on a batch: loss, backward, clipping, optimiser step, target update.
+class _TD3Actor:
+    """TD3's actor phase: ``TD3Loss.actor_loss`` (``-Q_1(s, pi(s))``, the critics' parameters detached)."""
+
+    def __init__(self, loss):
+        self.loss = loss
+
+    def __call__(self, batch: TensorDictBase) -> dict:
+        return {"loss_actor": self.loss.actor_loss(batch)[0]}
+
+
+@ALGORITHMS.register("td3")
+def _td3(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, action_spec, *, fast_path: bool,
+         obs_dim: int) -> Agent:
+    """TD3: the DDPG's actor, two critics, ``TD3Loss``; critic phase every update, actor phase delayed."""
+    actor = ACTORS.get("td3")(action_spec, agent.actor, obs_dim)
+    critics = _critics(agent, obs_dim, action_spec.shape[-1], 2)
+    loss, target_updater = make_td3_loss(actor, critics, action_spec, agent.gamma, agent.tau,
+                                         policy_noise=algo.policy_noise, noise_clip=algo.noise_clip,
+                                         loss_function=algo.loss_function, fast_path=fast_path)
+    policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
+                                     exploration.decay, theta=exploration.theta, dt=agent.dt)
+    actor_params = list(loss.actor_network_params.values(True, True))
+    critic_params = list(loss.qvalue_network_params.values(True, True))  # both critics, stacked
+    optim = torch.optim.Adam([{"params": actor_params, "lr": agent.lr_actor},
+                              {"params": critic_params, "lr": agent.lr_critic}], fused=True)
+    caps, caps_names = _caps_terms(actor, agent)
+    actor_forward = _TD3Actor(loss) if caps is None else _WithCAPS(_TD3Actor(loss), caps)
+    phases = (
+        UpdatePhase(forward=_TD3Critic(loss), loss_names=("loss_qvalue",), clip=[critic_params], groups=(1,),
+                    target_update=False, td_error=True),
+        UpdatePhase(forward=actor_forward, loss_names=("loss_actor", *caps_names), clip=[actor_params], groups=(0,),
+                    every=algo.policy_delay, target_update=True, td_error=False),
+    )
+    return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
+                 param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
+                 loss_names=("loss_actor", "loss_qvalue", *caps_names), fast_path=fast_path, phases=phases,
+                 signature={"critics": len(critics), "policy_delay": int(algo.policy_delay)})
+
+
+@ALGORITHMS.register("sac")
+def _sac(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, action_spec, *, fast_path: bool,
+         obs_dim: int) -> Agent:
+    """SAC: ``TanhNormal`` actor, two critics, ``SACLoss`` with its temperature, one phase."""
+    actor = ACTORS.get("sac")(action_spec, agent.actor, obs_dim)
+    critics = _critics(agent, obs_dim, action_spec.shape[-1], 2)
+    loss, target_updater = make_sac_loss(actor, critics, action_spec, agent.gamma, agent.tau,
+                                         alpha_init=algo.alpha_init, fixed_alpha=algo.fixed_alpha,
+                                         target_entropy=algo.target_entropy, loss_function=algo.loss_function,
+                                         fast_path=fast_path)
+    policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
+                                     exploration.decay, theta=exploration.theta, dt=agent.dt)
+    actor_params = list(loss.actor_network_params.values(True, True))
+    critic_params = list(loss.qvalue_network_params.values(True, True))
+    groups = [{"params": actor_params, "lr": agent.lr_actor}, {"params": critic_params, "lr": agent.lr_critic}]
+    if not algo.fixed_alpha:  # the temperature's own group; not gradient-clipped (a scalar, not a network)
+        groups.append({"params": [loss.log_alpha], "lr": algo.lr_alpha})
+    optim = torch.optim.Adam(groups, fused=True)
+    names = ("loss_actor", "loss_qvalue", "loss_alpha")
+    caps, caps_names = _caps_terms(actor, agent)
+    phases = None if caps is None else (
+        UpdatePhase(forward=_WithCAPS(loss, caps), loss_names=(*names, *caps_names), clip=[actor_params, critic_params]),)
+    return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
+                 param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
+                 loss_names=(*names, *caps_names), fast_path=fast_path, phases=phases,
+                 signature={"critics": len(critics), "alpha": "fixed" if algo.fixed_alpha else "learned"})
+
+
+def make_agent(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool = True, *,
+               algo: AlgoConfig | None = None, obs_dim: int = 3) -> Agent:
+    """The agent of ``algo`` (``algo.name``, a name of ``ALGORITHMS``; ``None``: DDPG).
+
+    ``action_spec`` is the env's unbatched action spec and ``obs_dim`` the width of its
+    ``observation`` (take both from the env's specs).
+    """
+    algo = algo if algo is not None else AlgoConfig()
+    return ALGORITHMS.get(algo.name)(agent, algo, exploration, action_spec, fast_path=fast_path, obs_dim=obs_dim)
+
+
+def make_update(agent: Agent, grad_clip: float, compile: bool, *, extra_keys: tuple = (), td_error: bool = False,
+                first_update: int = 0):
+    """One gradient update on a batch: per phase, loss, backward, clipping, optimiser step (and target update).
 
     The returned ``update(*tensors)`` takes the batch as the tensors of ``agent.in_keys`` (then
     ``extra_keys``, e.g. a prioritized sampler's ``priority_weight``) and returns the detached
-    losses of ``agent.loss_names`` (then the loss's per-sample ``td_error`` when ``td_error``).
+    losses of ``agent.loss_names``, ``None`` for a loss whose phase did not run in this update
+    (TD3's delayed actor), then the batch's ``td_error`` when ``td_error``. ``first_update`` is
+    the number of updates already done (a resumed stage's), so a delayed phase keeps its rhythm.
     On the fast path (``agent.fast_path``) it clips with ``clip_grad_norms_``, steps Adam through
     ``FusedAdamStep`` and compiles with tensor guards only; on the public path it uses
     ``clip_grad_norm_``, ``Adam.step`` and Dynamo's default guards: the same numbers (tested).
     Build it after any ``agent.load_state_dict``.
     """
     fast = agent.fast_path
-    return update_fn(agent.loss, agent.loss_names, (*agent.in_keys, *extra_keys),
-                     FusedAdamStep(agent.optim) if fast else agent.optim, agent.target_updater, agent.param_groups,
-                     grad_clip, compile=compile, tensor_guards=fast, fused_clip=fast, td_error=td_error)
+    return update_fn(agent.update_phases(), agent.loss_names, (*agent.in_keys, *extra_keys), agent.optim,
+                     agent.target_updater, grad_clip, compile=compile, tensor_guards=fast, fused_clip=fast,
+                     fused_adam_step=fast, td_error=td_error, first_update=first_update)
 
 
-def update_fn(loss_module, loss_names, keys, optim, target_updater, groups, grad_clip: float, *, compile: bool,
-              tensor_guards: bool, fused_clip: bool, cpp_wrapper: bool = True, td_error: bool = False):
+def update_fn(phases, loss_names, keys, optim, target_updater, grad_clip: float, *, compile: bool,
+              tensor_guards: bool, fused_clip: bool, fused_adam_step: bool, cpp_wrapper: bool = True,
+              td_error: bool = False, first_update: int = 0):
     """:func:`make_update` with each lever its own switch (the update benchmark's lever table).
 
-    ``optim`` is anything with ``step()`` and ``zero_grad(set_to_none)``.
+    ``optim`` is a ``torch.optim.Adam(fused=True)`` when ``fused_adam_step`` (each phase then
+    steps its groups through a ``FusedAdamStep``), else anything with ``step()`` and
+    ``zero_grad(set_to_none)``, called as it is by every phase (``Adam.step`` steps exactly the
+    parameters that have a gradient, so a phase steps its own networks).
     """
-
-    def forward(*tensors):
-        td = TensorDict(dict(zip(keys, tensors, strict=True)), batch_size=[tensors[0].shape[0]])
-        out = loss_module(td)
-        losses = [out[name] for name in loss_names]
-        total = losses[0]
-        for term in losses[1:]:
-            total = total + term
-        return (total, *(term.detach() for term in losses), *((td.get("td_error"),) if td_error else ()))
-
     # Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
     # whole stage, and its default guards cost as much as the compiled forward itself. The C++
     # wrapper calls the graph's kernels from C++ instead of Python: about 20 % more updates/s
@@ -136,23 +321,53 @@ def update_fn(loss_module, loss_names, keys, optim, target_updater, groups, grad
     options = {"cpp_wrapper": cpp_wrapper}
     if tensor_guards:
         options["guard_filter_fn"] = torch.compiler.keep_tensor_guards_unsafe
-    fwd = torch.compile(forward, dynamic=False, options=options) if compile else forward
 
-    def clip() -> None:
+    def phase_forward(phase: UpdatePhase):
+        scores = td_error and phase.td_error
+
+        def forward(*tensors):
+            td = TensorDict(dict(zip(keys, tensors, strict=True)), batch_size=[tensors[0].shape[0]])
+            out = phase.forward(td)
+            losses = [out[name] for name in phase.loss_names]
+            total = losses[0]
+            for term in losses[1:]:
+                total = total + term
+            return (total, *(term.detach() for term in losses), *((td.get("td_error"),) if scores else ()))
+
+        return torch.compile(forward, dynamic=False, options=options) if compile else forward
+
+    def clip(groups) -> None:
         if fused_clip:
             clip_grad_norms_(groups, grad_clip)  # = clip_grad_norm_ per network, in one pass
         else:
             for group in groups:
                 torch.nn.utils.clip_grad_norm_(group, grad_clip, foreach=True)
 
-    def update(*tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        total, *rest = fwd(*tensors)
-        total.backward()
-        clip()
-        optim.step()
-        optim.zero_grad(set_to_none=True)
-        target_updater.step()
-        return tuple(rest)
+    steps = [(phase, phase_forward(phase), FusedAdamStep(optim, phase.groups) if fused_adam_step else optim)
+             for phase in phases]
+    position = {name: i for i, name in enumerate(loss_names)}
+    count = [int(first_update)]
 
-    update.stepper = optim  # FusedAdamStep or the Adam itself (tests read its short_steps)
+    def update(*tensors: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        count[0] += 1
+        values: list[torch.Tensor | None] = [None] * len(loss_names)
+        scored = None
+        for phase, fwd, stepper in steps:
+            if count[0] % phase.every:
+                continue
+            total, *rest = fwd(*tensors)
+            if td_error and phase.td_error:
+                scored = rest.pop()
+            total.backward()
+            clip(phase.clip)
+            stepper.step()
+            stepper.zero_grad(set_to_none=True)
+            if phase.target_update:
+                target_updater.step()
+            for name, value in zip(phase.loss_names, rest, strict=True):
+                values[position[name]] = value
+        return (*values, scored) if td_error else tuple(values)
+
+    update.stepper = steps[0][2]  # FusedAdamStep or the optimiser itself (tests read its short_steps)
+    update.steppers = [s for _, _, s in steps]
     return update

@@ -18,7 +18,8 @@ from __future__ import annotations
 import math
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import (
@@ -41,6 +42,7 @@ __all__ = [
     "FusedSoftUpdate",
     "GeometricGaussian",
     "GeometricOU",
+    "NoExploration",
     "TwoPathCritic",
     "clip_grad_norms_",
     "make_actor",
@@ -179,6 +181,31 @@ class GeometricGaussian(_GeometricDecay, AdditiveGaussianModule):
         self._init_decay(decay)
 
 
+class NoExploration(TensorDictModuleBase):
+    """``exploration=none``: the policy's action as it is (SAC explores by sampling its own policy).
+
+    It has the exploration modules' face: ``step(frames)`` (nothing to decay) and a
+    ``noise_scale`` of 0.
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.in_keys, self.out_keys = [], []
+
+    @property
+    def noise_scale(self) -> torch.Tensor:
+        return torch.zeros(())
+
+    def step(self, frames: int = 1) -> None:
+        pass
+
+    def half_life(self) -> float:
+        return math.inf
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+
 #: ``exploration.kind`` -> ``f(spec, sigma, theta, dt, decay) -> noise module`` (sigma in action units).
 EXPLORATION: Registry = Registry("exploration.kind")
 
@@ -191,6 +218,11 @@ def _ou(spec, sigma: float, theta: float, dt: float, decay: float) -> GeometricO
 @EXPLORATION.register("gaussian")
 def _gaussian(spec, sigma: float, theta: float, dt: float, decay: float) -> GeometricGaussian:
     return GeometricGaussian(spec, sigma=sigma, decay=decay)
+
+
+@EXPLORATION.register("none")
+def _none(spec, sigma: float, theta: float, dt: float, decay: float) -> NoExploration:
+    return NoExploration()
 
 
 def make_exploration(actor, action_spec, kind: str, sigma_pct: float, decay: float, theta: float = 0.15,

@@ -118,12 +118,19 @@ class FusedAdamStep:
     and never get one). Anything else, and any group feature the fused call would need more
     arguments for (amsgrad, maximize, a tensor learning rate), goes through ``optim.step`` and the
     state is gathered again. Build it after any ``optim.load_state_dict``.
+
+    ``groups`` (indices into ``optim.param_groups``) restricts it to the groups one phase of an
+    update steps (TD3: the critic's on every update, the actor's on every ``policy_delay``-th):
+    the short way then also requires that no parameter of the other groups has a gradient, which
+    is when ``Adam.step`` (which skips parameters without one) would step exactly these groups.
     """
 
-    def __init__(self, optim: torch.optim.Adam):
+    def __init__(self, optim: torch.optim.Adam, groups: tuple[int, ...] | None = None):
         if not optim.defaults.get("fused"):
             raise ValueError("FusedAdamStep needs torch.optim.Adam(..., fused=True)")
         self.optim = optim
+        self._indices = tuple(range(len(optim.param_groups))) if groups is None else tuple(groups)
+        self._others = [p for i, g in enumerate(optim.param_groups) if i not in self._indices for p in g["params"]]
         self._groups: list[tuple[dict, list, list, list, list, list]] | None = None
         self.short_steps = 0  # steps taken the short way (for tests and diagnostics)
         self._supported = not any(g["amsgrad"] or g["maximize"] or g.get("decoupled_weight_decay")
@@ -132,7 +139,7 @@ class FusedAdamStep:
     def _gather(self) -> list[tuple[dict, list, list, list, list, list]] | None:
         """Per group: the parameters with state (and their state tensors), and those without."""
         groups = []
-        for g in self.optim.param_groups:
+        for g in (self.optim.param_groups[i] for i in self._indices):
             active = [p for p in g["params"] if self.optim.state.get(p)]
             idle = [p for p in g["params"] if not self.optim.state.get(p)]
             if len({(p.device, p.dtype) for p in active}) > 1:
@@ -145,7 +152,7 @@ class FusedAdamStep:
     def _ready(self) -> bool:
         return self._groups is not None and all(
             all(p.grad is not None for p in active) and all(p.grad is None for p in idle)
-            for _, active, idle, *_ in self._groups)
+            for _, active, idle, *_ in self._groups) and all(p.grad is None for p in self._others)
 
     @property
     def short(self) -> bool:

@@ -2,13 +2,13 @@
 
 ``policy.pt`` is TorchScript, and loading TorchScript runs its graph. A ``checkpoint.pt`` holds
 only tensors and plain containers and is read with ``torch.load(weights_only=True)``; its
-``signature`` says how the actor was built, so the same factory (``agents.ddpg.make_actor``)
-builds it again, the checkpoint's actor weights are loaded into it, and the export face
+``signature`` says how the actor was built, so the same factory (the algorithm's, in
+``agents.builder.ACTORS``: DDPG's and TD3's deterministic actor, SAC's ``TanhNormal`` actor) builds it again, the checkpoint's actor weights are loaded into it, and the export face
 (``agents.export.exported_module``) wraps it exactly as ``policy.pt`` does. The result computes
 what the stage's ``policy.pt`` computes (tested).
 
-``actor_from_signature`` is the one place that maps a signature to an actor: when the agent
-builder becomes generic over algorithms, it is the function to re-point.
+``actor_from_signature`` is the one place that maps a signature to an actor; a checkpoint
+written before the signature named its algorithm is DDPG's.
 """
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ from typing import Any
 
 from torchrl.data import Bounded
 
-from valve_torchrl.agents.ddpg import make_actor
+from valve_torchrl.agents.builder import ACTORS
 from valve_torchrl.agents.export import ExportedPolicy, exported_module
+from valve_torchrl.config import ActorConfig
 from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint, require_keys
 
 __all__ = ["ACTOR_SIGNATURE_KEYS", "actor_from_signature", "load_checkpoint_policy", "policy_from_checkpoint"]
@@ -27,16 +28,16 @@ __all__ = ["ACTOR_SIGNATURE_KEYS", "actor_from_signature", "load_checkpoint_poli
 #: What a checkpoint's ``signature`` must hold to rebuild its deployable actor.
 ACTOR_SIGNATURE_KEYS = ("observation_shape", "action_shape", "action_low", "action_high", "actor_hidden",
                         "actor_activation", "obs_loc", "obs_scale")
-_ACTOR_PREFIX = "actor_network_params."  # DDPGLoss keeps the actor's weights under this prefix
+_ACTOR_PREFIX = "actor_network_params."  # DDPGLoss, TD3Loss and SACLoss keep the actor's weights here
 
 
 def actor_from_signature(signature: dict[str, Any]):
     """A freshly initialised actor and its action spec, built as the signature's run built them."""
     action_spec = Bounded(low=float(signature["action_low"]), high=float(signature["action_high"]),
                           shape=tuple(signature["action_shape"]))
-    actor = make_actor(action_spec, list(signature["actor_hidden"]), signature["actor_activation"],
-                       obs_dim=int(signature["observation_shape"][-1]),
-                       head=signature.get("actor_head", "tanh"))  # checkpoints before agent.actor.head: tanh
+    actor_cfg = ActorConfig(hidden=list(signature["actor_hidden"]), activation=signature["actor_activation"],
+                            head=signature.get("actor_head", "tanh"))  # checkpoints before agent.actor.head: tanh
+    actor = ACTORS.get(signature.get("algo", "ddpg"))(action_spec, actor_cfg, int(signature["observation_shape"][-1]))
     return actor, action_spec
 
 

@@ -15,7 +15,8 @@ from typing import Any
 from valve_torchrl.plant.nominal import NOMINAL
 
 __all__ = [
-    "ActorConfig", "AgentConfig", "AnalysisConfig", "CapaciConfig", "CriticConfig", "CurriculumConfig",
+    "ALGO_SCHEMAS", "ActorConfig", "AgentConfig", "AlgoConfig", "AnalysisConfig", "CAPSConfig", "CapaciConfig",
+    "CriticConfig", "CurriculumConfig", "DDPGAlgoConfig", "SACAlgoConfig", "TD3AlgoConfig",
     "EnvConfig", "EstimationConfig", "EvaluateConfig", "ExplorationConfig", "FrontierBoundsConfig",
     "FrontierConfig", "FrontierGridConfig", "FrontierSpecConfig", "GaussianConfig", "GradeConfig",
     "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "OpenLoopConfig", "PIDConfig",
@@ -223,11 +224,27 @@ class CriticConfig:
 
 
 @dataclass
+class CAPSConfig:
+    """CAPS smoothness terms in the actor loss (Mysore et al. 2021); all 0: off, the loss unchanged.
+
+    ``lambda_t ||pi(s_t) - pi(s_{t+1})||_2`` and ``lambda_s ||pi(s) - pi(s~)||_2``, with
+    ``s~ ~ N(s, sigma_s^2)`` in the actor's (normalised) observation space and ``pi`` the
+    deterministic action in [-1, 1] (``agents.caps``).
+    """
+
+    lambda_t: float = 0.0  # temporal weight
+    lambda_s: float = 0.0  # spatial weight
+    sigma_s: float = 0.0  # std of the spatial perturbation, normalised observation units
+
+
+@dataclass
 class AgentConfig:
-    """DDPG settings (the paper's table by default, ``agent=ddpg_paper``)."""
+    """Networks and training settings shared by the algorithms (the paper's DDPG table, ``agent=ddpg_paper``).
+
+    The algorithm itself (its loss and what only it needs) is the ``algo=`` group (``AlgoConfig``).
+    """
 
     name: str = "ddpg_paper"
-    algo: str = "ddpg"  # the loss and its networks, a name of agents.builder.ALGORITHMS
     dt: float = 1.0  # agent sample time Ts, s
     actor: ActorConfig = field(default_factory=ActorConfig)
     critic: CriticConfig = field(default_factory=CriticConfig)
@@ -248,6 +265,53 @@ class AgentConfig:
     # The replay sampler, built by hydra.utils.instantiate (a torchrl.data Sampler), e.g.
     # {_target_: torchrl.data.PrioritizedSampler, max_capacity: ${agent.buffer_size}, alpha: 0.6, beta: 0.4}
     sampler: Any = field(default_factory=lambda: {"_target_": "torchrl.data.RandomSampler"})
+    caps: CAPSConfig = field(default_factory=CAPSConfig)
+
+
+@dataclass
+class AlgoConfig:
+    """The algorithm (``algo=``): its TorchRL loss and its update (``agents.builder.ALGORITHMS``).
+
+    ``name`` is the registry key. Each option has its own schema, a subclass of this one stored
+    as ``algo/base_<name>``, so a key of another algorithm (``algo=ddpg algo.policy_delay=3``) is
+    refused when Hydra composes the config.
+    """
+
+    name: str = "ddpg"
+
+
+@dataclass
+class DDPGAlgoConfig(AlgoConfig):
+    """The paper's DDPG (``DDPGLoss``): nothing beyond the shared ``agent=`` settings."""
+
+    name: str = "ddpg"
+
+
+@dataclass
+class TD3AlgoConfig(AlgoConfig):
+    """TD3 (Fujimoto et al. 2018) on ``TD3Loss``: twin critics, target smoothing, delayed actor."""
+
+    name: str = "td3"
+    policy_noise: float = 0.2  # target policy smoothing: std of N(0, sigma), action units ([-1, 1] = the travel)
+    noise_clip: float = 0.5  # the smoothing noise is clipped to [-noise_clip, noise_clip], action units
+    policy_delay: int = 2  # the actor and the targets step on every policy_delay-th update (the loop does it)
+    loss_function: str = "l2"  # the critics' TD loss (TorchRL's distance_loss: l2 | l1 | smooth_l1)
+
+
+@dataclass
+class SACAlgoConfig(AlgoConfig):
+    """SAC (Haarnoja et al. 2018, v2: no value network) on ``SACLoss``, a ``TanhNormal`` actor."""
+
+    name: str = "sac"
+    alpha_init: float = 1.0  # initial entropy temperature
+    fixed_alpha: bool = False  # true: alpha stays alpha_init; false: tuned to target_entropy
+    target_entropy: float | None = None  # None: -dim(action) = -1 (TorchRL's "auto")
+    lr_alpha: float = 3e-4  # Adam learning rate of log(alpha)
+    loss_function: str = "l2"  # the critics' TD loss (TorchRL's distance_loss: l2 | l1 | smooth_l1)
+
+
+#: ``algo=`` option -> its schema (stored as ``algo/base_<name>``).
+ALGO_SCHEMAS = {"ddpg": DDPGAlgoConfig, "td3": TD3AlgoConfig, "sac": SACAlgoConfig}
 
 
 @dataclass
@@ -255,7 +319,7 @@ class ExplorationConfig:
     """MATLAB-form exploration noise (SPEC section 2)."""
 
     name: str = "ou"
-    kind: str = "ou"  # a name of agents.ddpg.EXPLORATION (ou | gaussian)
+    kind: str = "ou"  # a name of agents.ddpg.EXPLORATION (ou | gaussian | none)
     sigma_pct: float = 1.5  # sigma_0 in valve-% units (0.03 in action units)
     theta: float = 0.15  # OU mean reversion, 1/s
     decay: float = 1e-5  # sigma_{k+1} = sigma_k (1 - decay), per agent step
@@ -310,6 +374,7 @@ class TrainConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)  # ddpg; the algo= options are its subclasses
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)

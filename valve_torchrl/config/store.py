@@ -3,6 +3,8 @@
 - each config group's schema as ``<group>/base_<group>``: every option of the group starts with
   ``defaults: [base_<group>, _self_]``, so Hydra checks its keys and types when it composes,
   whichever app composes it (Hydra's "extending configs" pattern);
+- the ``algo`` group's options, whose keys differ by algorithm, each as ``algo/base_<name>``
+  (``schemas.ALGO_SCHEMAS``: subclasses of ``AlgoConfig``, the type of ``TrainConfig.algo``);
 - each app's schema as ``base_<app>`` (``train``, ``evaluate``, ``stability``, ``report``,
   ``frontier``);
 - the resolvers the YAML uses: ``mul``, ``max``, ``nominal`` (the nominal plant of
@@ -24,6 +26,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
 from valve_torchrl.config.schemas import (
+    ALGO_SCHEMAS,
     AgentConfig,
     CurriculumConfig,
     EvaluateConfig,
@@ -117,5 +120,7 @@ def register() -> None:
     cs = ConfigStore.instance()
     for group, schema in GROUP_SCHEMAS.items():
         cs.store(group=group, name=f"base_{group}", node=schema)
+    for name, schema in ALGO_SCHEMAS.items():
+        cs.store(group="algo", name=f"base_{name}", node=schema)
     for app, schema in APP_SCHEMAS.items():
         cs.store(name=f"base_{app}", node=schema)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from valve_torchrl.config.schemas import (
     AgentConfig,
+    AlgoConfig,
     EnvConfig,
     EvaluateConfig,
     ExplorationConfig,
@@ -29,6 +30,7 @@ __all__ = [
     "check_multiple",
     "require",
     "validate_agent",
+    "validate_algo",
     "validate_env",
     "validate_evaluate",
     "validate_noise",
@@ -126,6 +128,7 @@ def validate_train(cfg: TrainConfig) -> None:
     validate_reward(cfg.reward)
     validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)
     validate_agent(cfg.agent, cfg.exploration)
+    validate_algo(cfg.algo, cfg.agent)
     require(cfg.env.episode_steps % cfg.agent.collect_steps == 0, "agent.collect_steps",
              f"a divisor of env.episode_steps = {cfg.env.episode_steps}", cfg.agent.collect_steps)
     t = cfg.train
@@ -154,3 +157,22 @@ def validate_evaluate(cfg: EvaluateConfig) -> None:
     require(cfg.sim.segment_steps >= 1, "sim.segment_steps", ">= 1", cfg.sim.segment_steps)
     require(cfg.reference.kind in Waveform.KINDS, "reference.kind", f"one of {list(Waveform.KINDS)}",
             cfg.reference.kind)
+
+
+def validate_algo(algo: AlgoConfig, agent: AgentConfig) -> None:
+    """The algorithm's numbers (``algo.*``; its name is checked by ``agents.builder.ALGORITHMS``) and CAPS's."""
+    caps = agent.caps
+    for key in ("lambda_t", "lambda_s", "sigma_s"):
+        require(getattr(caps, key) >= 0, f"agent.caps.{key}", ">= 0", getattr(caps, key))
+    require(caps.lambda_s == 0 or caps.sigma_s > 0, "agent.caps.sigma_s",
+             f"> 0 when agent.caps.lambda_s = {caps.lambda_s} > 0 (the spatial term needs a perturbation)", caps.sigma_s)
+    if hasattr(algo, "loss_function"):
+        require(algo.loss_function in ("l2", "l1", "smooth_l1"), "algo.loss_function", "l2, l1 or smooth_l1",
+                algo.loss_function)
+    if hasattr(algo, "policy_delay"):  # TD3
+        require(algo.policy_delay >= 1, "algo.policy_delay", ">= 1 update", algo.policy_delay)
+        require(algo.policy_noise >= 0, "algo.policy_noise", ">= 0 (action units)", algo.policy_noise)
+        require(algo.noise_clip >= 0, "algo.noise_clip", ">= 0 (action units)", algo.noise_clip)
+    if hasattr(algo, "alpha_init"):  # SAC
+        require(algo.alpha_init > 0, "algo.alpha_init", "> 0", algo.alpha_init)
+        require(algo.lr_alpha > 0, "algo.lr_alpha", "> 0", algo.lr_alpha)

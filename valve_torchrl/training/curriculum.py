@@ -48,7 +48,7 @@ __all__ = ["TrainPlan", "check_options", "plan_stages", "run_training"]
 def check_options(cfg: TrainConfig) -> None:
     """Every key of a training config that names code, against its registry (``ConfigError``)."""
     for registry, value in ((REWARDS, cfg.reward.kind), (EXPLORATION, cfg.exploration.kind),
-                            (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.agent.algo),
+                            (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.algo.name),
                             (ACTOR_HEADS, cfg.agent.actor.head)):
         registry.check(value)
     target = str(cfg.agent.sampler.get("_target_"))

@@ -158,12 +158,13 @@ def train_stage(
     # Create the env, the agent and the replay buffer
     env = make_stage_env(cfg, seed)
     action_spec = env.action_spec_unbatched
-    agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path))
+    agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path),
+                       algo=cfg.algo, obs_dim=env.observation_spec["observation"].shape[-1])
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
-    signature = network_signature(cfg, action_spec)
+    signature = {**network_signature(cfg, action_spec), **agent.signature}
     _restore(resumed or warm, signature, agent, rb, state, resumed=resumed is not None, carry_replay=carry_replay,
              where=out_dir / "checkpoint.pt" if resumed else init_from)
     if state.done:
@@ -181,7 +182,8 @@ def train_stage(
     writer = MetricsWriter(out_dir / "metrics.csv", metrics_columns(agent.loss_names), keep_rows=state.episodes)
     logger = make_logger(cfg.logger, out_dir, f"{stage.name}_s{cfg.seed}")
     bar = _progress(cfg.train.progress, stage.episodes, state.episodes, stage.name)
-    update = make_update(agent, cfg.agent.grad_clip, cfg.agent.compile, **update_options(rb))
+    update = make_update(agent, cfg.agent.grad_clip, cfg.agent.compile, first_update=state.updates,
+                         **update_options(rb))
 
     # Run the rounds: collect and update, log, validate, promote or stop, checkpoint
     t0, last_ckpt = time.perf_counter() - state.wall_s, state.episodes
@@ -233,7 +235,7 @@ def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
         "action_shape": list(action_spec.shape),
         "action_low": float(action_spec.space.low.min()),
         "action_high": float(action_spec.space.high.max()),
-        "algo": cfg.agent.algo,
+        "algo": cfg.algo.name,
         "actor_hidden": list(cfg.agent.actor.hidden),
         "actor_activation": cfg.agent.actor.activation,
         "actor_head": cfg.agent.actor.head,
@@ -248,9 +250,12 @@ def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
 # --------------------------------------------------------------------- the steps of a round
 def _collect_round(batches: Iterator, collector: Collector, tracker: _RoundTracker, rb, agent: Agent, update,
                    cfg: TrainConfig, state: TrainingState) -> dict[str, float]:
-    """One round's batches, each stored and followed by its updates; the round's mean losses."""
+    """One round's batches, each stored and followed by its updates; the round's mean losses.
+
+    A loss is averaged over the updates that computed it (TD3's actor loss: every ``policy_delay``-th).
+    """
     a = cfg.agent
-    sums, n_updates = [0.0] * len(agent.loss_names), 0
+    sums, counts = [0.0] * len(agent.loss_names), [0] * len(agent.loss_names)
     for _ in range(cfg.env.episode_steps // a.collect_steps):
         batch = next(batches, None)
         if batch is None:
@@ -264,12 +269,13 @@ def _collect_round(batches: Iterator, collector: Collector, tracker: _RoundTrack
         # Update the agent: utd updates per collected frame
         n_up = int(round(a.utd * frames)) if len(rb) >= a.batch_size else 0
         for losses in replay_updates(rb, update, n_up, a.batch_size, agent.in_keys, blocks=agent.fast_path):
-            sums = [s + loss for s, loss in zip(sums, losses, strict=True)]
+            for i, loss in enumerate(losses):
+                if loss is not None:  # None: its phase did not run in this update
+                    sums[i], counts[i] = sums[i] + loss, counts[i] + 1
         state.updates += n_up
-        n_updates += n_up
         agent.noise.step(frames)
         collector.update_policy_weights_()
-    return {name: float(s) / n_updates if n_updates else math.nan for name, s in zip(agent.loss_names, sums, strict=True)}
+    return {name: float(s) / n if n else math.nan for name, s, n in zip(agent.loss_names, sums, counts, strict=True)}
 
 
 def _log_round(tracker: _RoundTracker, losses: dict[str, float], wall: float, stage: StageSpec, agent: Agent,
