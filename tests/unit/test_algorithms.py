@@ -180,7 +180,7 @@ def test_sac_samples_within_the_bounds_and_tunes_its_temperature():
     assert float(actions.min()) >= -1.0 and float(actions.max()) <= 1.0 and float(actions.std()) > 0.1
     assert any(p is agent.loss.log_alpha for g in agent.optim.param_groups for p in g["params"])
     assert float(agent.loss.target_entropy) == -1.0  # -dim(action)
-    before = float(agent.loss.log_alpha)
+    before = float(agent.loss.log_alpha.detach())
     update = make_update(agent, 1.0, compile=False)
     update(*(_batch(64).get(k) for k in TRANSITION_KEYS))
     assert float(agent.loss.log_alpha) != before

@@ -1,0 +1,138 @@
+"""``algo=td3|sac`` and CAPS through the train app's config: a tiny stage end to end, bit-identical
+resume, checkpoints that refuse another algorithm, and a ``policy.pt`` the evaluation runs."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+
+from valve_torchrl.agents.rebuild import load_checkpoint_policy
+from valve_torchrl.config import ConfigError
+from valve_torchrl.controllers.policy import load_policy
+from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint
+from valve_torchrl.training.curriculum import run_training
+
+# Short episodes (30 steps, 3 collector batches of 10 envs x 10 steps) keep each run to a second or
+# two: 0.25 x 100 = 25 updates a batch, 75 a round, an odd number, so a resume lands mid-cycle of
+# TD3's delay.
+TINY = ["grade=I_1", "train.episodes=20", "env.num_envs=10", "env.episode_steps=30", "agent.compile=false",
+        "train.progress=false", "train.validate_every=100", "train.checkpoint_every=10", "logger=none"]
+ALGOS = {
+    "td3": ["algo=td3"],
+    "sac": ["algo=sac"],
+    "ddpg_caps": ["agent.caps.lambda_t=0.5", "agent.caps.lambda_s=0.5", "agent.caps.sigma_s=0.05"],
+}
+LOSSES = {"td3": ("loss_actor", "loss_qvalue"), "sac": ("loss_actor", "loss_qvalue", "loss_alpha"),
+          "ddpg_caps": ("loss_actor", "loss_value", "loss_caps_temporal", "loss_caps_spatial")}
+
+
+class Interrupt(Exception):
+    pass
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open(newline="") as fh:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+
+@pytest.mark.parametrize("name", list(ALGOS))
+def test_a_tiny_stage_trains_and_resumes_bit_for_bit(name, app_cfg, tmp_path):
+    over = [*TINY, *ALGOS[name]]
+    summary = run_training(app_cfg("train", over), tmp_path / "whole")
+    assert summary["stages"][0]["episodes"] == 20 and summary["stages"][0]["updates"] == 150
+    rows = _rows(tmp_path / "whole" / "metrics.csv")
+    assert all(float(rows[-1][k]) == float(rows[-1][k]) for k in LOSSES[name])  # columns present, not NaN
+    ckpt = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
+    assert ckpt["signature"]["algo"] == ("ddpg" if name == "ddpg_caps" else name)
+
+    def kill(counters):
+        if counters["episodes"] == 10:  # after the checkpoint at 10 episodes (75 updates)
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    a, b = ckpt["loss"], load_checkpoint(tmp_path / "killed" / "checkpoint.pt")["loss"]
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert _rows(tmp_path / "killed" / "metrics.csv") == rows
+    # policy.pt and the checkpoint's rebuilt policy compute the same commands, (..., 3) -> (..., 1)
+    obs = torch.stack([torch.linspace(10, 110, 64), torch.linspace(-50, 50, 64), torch.linspace(-2e3, 2e3, 64)], -1)
+    scripted = load_policy(tmp_path / "whole" / "policy.pt")
+    rebuilt = load_checkpoint_policy(tmp_path / "whole" / "checkpoint.pt")
+    u = scripted(obs)
+    assert u.shape == (64, 1) and float(u.min()) >= 0 and float(u.max()) <= 100
+    torch.testing.assert_close(u, rebuilt(obs), rtol=0, atol=0)
+
+
+def test_td3_metrics_average_the_actor_loss_over_its_own_updates(app_cfg, tmp_path):
+    """With policy_delay = the updates of a round + 1 the actor never steps in round 1: its loss is NaN."""
+    run_training(app_cfg("train", [*TINY, "algo=td3", "algo.policy_delay=76", "train.episodes=10"]), tmp_path)
+    row = _rows(tmp_path / "metrics.csv")[0]
+    assert row["loss_actor"] == "nan" and float(row["loss_qvalue"]) > 0
+
+
+@pytest.mark.parametrize(("source", "target", "found"), [
+    ([], ["algo=td3"], "'ddpg'"), (["algo=td3"], ["algo=sac"], "'td3'"), (["algo=sac"], [], "'sac'"),
+])
+def test_a_checkpoint_of_another_algorithm_is_refused_and_nothing_written(source, target, found, app_cfg, tmp_path):
+    run_training(app_cfg("train", [*TINY, "train.episodes=10", *source]), tmp_path / "a")
+    src = tmp_path / "a" / "checkpoint.pt"
+    good = src.read_bytes()
+    with pytest.raises(CheckpointError, match=rf"algo: checkpoint has {found}, this run needs"):
+        run_training(app_cfg("train", [*TINY, "train.episodes=10", *target, f"init_from={src}"]), tmp_path / "b")
+    assert src.read_bytes() == good
+    assert not (tmp_path / "b" / "checkpoint.pt").exists()
+
+
+def test_the_sac_policy_runs_in_the_evaluation(app_cfg, tmp_path):
+    run_training(app_cfg("train", [*TINY, "algo=sac", "train.episodes=10"]), tmp_path / "train")
+    from valve_torchrl.evaluation import run_evaluation
+
+    plan = app_cfg("evaluate", ["experiment=expt1_constant", "controllers=[pid,ddpg]",
+                                f"policy={tmp_path / 'train' / 'policy.pt'}", "sim.duration=100", "figures=false"])
+    res = run_evaluation(plan, tmp_path / "eval")
+    assert set(res) == {"pid", "ddpg"}
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("agent.caps.lambda_t=-1", "agent.caps.lambda_t"),
+    ("agent.caps.lambda_s=0.5", "agent.caps.sigma_s"),  # a spatial term needs sigma_s > 0
+    ("agent.caps.sigma_s=-0.1", "agent.caps.sigma_s"),
+])
+def test_bad_caps_values_are_refused_naming_the_key_and_nothing_written(override, key, app_cfg, tmp_path):
+    with pytest.raises(ConfigError, match=rf"^{key} must be"):
+        run_training(app_cfg("train", [*TINY, override]), tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(("algo", "override", "key"), [
+    ("td3", "algo.policy_delay=0", "algo.policy_delay"),
+    ("td3", "algo.noise_clip=-0.1", "algo.noise_clip"),
+    ("td3", "algo.loss_function=huber", "algo.loss_function"),
+    ("sac", "algo.alpha_init=0", "algo.alpha_init"),
+    ("sac", "algo.lr_alpha=-1", "algo.lr_alpha"),
+])
+def test_bad_algorithm_values_are_refused_naming_the_key_and_nothing_written(algo, override, key, app_cfg,
+                                                                             tmp_path):
+    with pytest.raises(ConfigError, match=rf"^{key} must be"):
+        run_training(app_cfg("train", [*TINY, f"algo={algo}", override]), tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_algo_group_composes_each_option_with_its_own_schema(compose_cfg, app_cfg):
+    from hydra.errors import ConfigCompositionException
+
+    assert app_cfg("train", []).cfg.algo.name == "ddpg"
+    sac = app_cfg("train", ["algo=sac"]).cfg
+    assert type(sac.algo).__name__ == "SACAlgoConfig" and sac.exploration.kind == "none"
+    assert app_cfg("train", ["algo=sac", "exploration=ou"]).cfg.exploration.kind == "ou"  # the command line wins
+    assert app_cfg("train", ["algo=td3", "algo.policy_delay=3"]).cfg.algo.policy_delay == 3
+    with pytest.raises(ConfigCompositionException, match=r"algo.policy_delay"):  # a TD3 key on DDPG's schema
+        compose_cfg("train", ["algo=ddpg", "algo.policy_delay=3"])
+    with pytest.raises(ConfigCompositionException):
+        compose_cfg("train", ["algo=ppo"])
