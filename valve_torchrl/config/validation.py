@@ -2,7 +2,7 @@
 
 These are the checks that need no file and no registry above the plant: numbers, shapes and the
 plant's own kinds. A key whose values map to code (``reward.kind``, ``exploration.kind``,
-``logger.kind``, ``agent.algo``, ``controller.kind``) is checked by that code's registry, which
+``logger.kind``, ``algo.name``, ``controller.kind``) is checked by that code's registry, which
 holds the one list of options (``valve_torchrl.registry``); ``training.curriculum.run_training``
 and ``evaluation.run_evaluation`` call those checks before anything runs.
 """
