@@ -50,7 +50,14 @@ from valve_torchrl.agents.builder import DDPG_KEYS, UpdatePhase, make_agent, mak
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
 from valve_torchrl.agents.sac import make_sac_actor, make_sac_loss
 from valve_torchrl.agents.td3 import make_td3_loss
-from valve_torchrl.config import ALGO_SCHEMAS, AgentConfig, ExplorationConfig, GradeConfig, TrainConfig, ValveConfig
+from valve_torchrl.config import (
+    ALGO_SCHEMAS,
+    AgentConfig,
+    ExplorationConfig,
+    GradeConfig,
+    TrainConfig,
+    ValveConfig,
+)
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.replay import replay_updates
 from valve_torchrl.training.stage import StageSpec, train_stage

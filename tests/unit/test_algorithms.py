@@ -183,7 +183,7 @@ def test_sac_samples_within_the_bounds_and_tunes_its_temperature():
     before = float(agent.loss.log_alpha.detach())
     update = make_update(agent, 1.0, compile=False)
     update(*(_batch(64).get(k) for k in TRANSITION_KEYS))
-    assert float(agent.loss.log_alpha) != before
+    assert float(agent.loss.log_alpha.detach()) != before
     fixed = _sac_agent(fixed_alpha=True, alpha_init=0.2)
     assert len(fixed.optim.param_groups) == 2 and math.isclose(float(fixed.loss.log_alpha.exp()), 0.2, rel_tol=1e-6)
 
