@@ -20,13 +20,21 @@ from valve_torchrl.training.curriculum import run_training
 # TD3's delay.
 TINY = ["grade=I_1", "train.episodes=20", "env.num_envs=10", "env.episode_steps=30", "agent.compile=false",
         "train.progress=false", "train.validate_every=100", "train.checkpoint_every=10", "logger=none"]
+CAPS = ["agent.caps.lambda_t=0.5", "agent.caps.lambda_s=0.5", "agent.caps.sigma_s=0.05"]
+CAPS_LOSSES = ("loss_caps_temporal", "loss_caps_spatial")
 ALGOS = {
-    "td3": ["algo=td3"],
+    "td3_caps": ["algo=td3", *CAPS],
     "sac": ["algo=sac"],
-    "ddpg_caps": ["agent.caps.lambda_t=0.5", "agent.caps.lambda_s=0.5", "agent.caps.sigma_s=0.05"],
+    "td3": ["algo=td3"],
+    "sac_caps": ["algo=sac", *CAPS],
+    "ddpg_caps": CAPS,
 }
-LOSSES = {"td3": ("loss_actor", "loss_qvalue"), "sac": ("loss_actor", "loss_qvalue", "loss_alpha"),
-          "ddpg_caps": ("loss_actor", "loss_value", "loss_caps_temporal", "loss_caps_spatial")}
+LOSSES = {"td3_caps": ("loss_actor", "loss_qvalue", *CAPS_LOSSES), "sac": ("loss_actor", "loss_qvalue", "loss_alpha"),
+          "td3": ("loss_actor", "loss_qvalue"), "sac_caps": ("loss_actor", "loss_qvalue", "loss_alpha", *CAPS_LOSSES),
+          "ddpg_caps": ("loss_actor", "loss_value", *CAPS_LOSSES)}
+# Each case trains three times (whole, killed, resumed): two in the fast suite (TD3 with CAPS, SAC
+# without), the other combinations in the slow one, to keep the fast suite fast.
+CASES = [name if name in ("td3_caps", "sac") else pytest.param(name, marks=pytest.mark.slow) for name in ALGOS]
 
 
 class Interrupt(Exception):
@@ -38,15 +46,16 @@ def _rows(path: Path) -> list[dict]:
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
 
 
-@pytest.mark.parametrize("name", list(ALGOS))
+@pytest.mark.parametrize("name", CASES)
 def test_a_tiny_stage_trains_and_resumes_bit_for_bit(name, app_cfg, tmp_path):
     over = [*TINY, *ALGOS[name]]
     summary = run_training(app_cfg("train", over), tmp_path / "whole")
     assert summary["stages"][0]["episodes"] == 20 and summary["stages"][0]["updates"] == 150
     rows = _rows(tmp_path / "whole" / "metrics.csv")
     assert all(float(rows[-1][k]) == float(rows[-1][k]) for k in LOSSES[name])  # columns present, not NaN
+    assert all(float(rows[-1][k]) > 0 for k in CAPS_LOSSES if k in LOSSES[name])  # the CAPS terms are on
     ckpt = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
-    assert ckpt["signature"]["algo"] == ("ddpg" if name == "ddpg_caps" else name)
+    assert ckpt["signature"]["algo"] == name.removesuffix("_caps")
 
     def kill(counters):
         if counters["episodes"] == 10:  # after the checkpoint at 10 episodes (75 updates)
