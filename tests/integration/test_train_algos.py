@@ -145,3 +145,11 @@ def test_the_algo_group_composes_each_option_with_its_own_schema(compose_cfg, ap
         compose_cfg("train", ["algo=ddpg", "algo.policy_delay=3"])
     with pytest.raises(ConfigCompositionException):
         compose_cfg("train", ["algo=ppo"])
+
+
+def test_resuming_with_another_algorithm_is_refused_and_the_checkpoint_kept(app_cfg, tmp_path):
+    run_training(app_cfg("train", [*TINY, "train.episodes=10", "algo=td3"]), tmp_path)
+    good = (tmp_path / "checkpoint.pt").read_bytes(), (tmp_path / "metrics.csv").read_bytes()
+    with pytest.raises(CheckpointError, match=r"algo: checkpoint has 'td3', this run needs 'sac'"):
+        run_training(app_cfg("train", [*TINY, "train.episodes=20", "algo=sac", "resume=true"]), tmp_path)
+    assert ((tmp_path / "checkpoint.pt").read_bytes(), (tmp_path / "metrics.csv").read_bytes()) == good
