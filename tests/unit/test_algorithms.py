@@ -243,7 +243,7 @@ def test_caps_on_the_papers_actor_by_hand():
     out = CAPSRegularizer(DeterministicAction(actor), lambda_t=2.0, lambda_s=0.0, sigma_s=0.0)(batch)
     expected = 2.0 * sum(abs(act(a) - act(b)) for a, b in zip(s, s_next, strict=True)) / 2
     # float32 actions (about 6e-8 apart at 0.5) differenced: an absolute tolerance
-    assert math.isclose(float(out["loss_caps_temporal"]), expected, rel_tol=0, abs_tol=1e-6)
+    assert math.isclose(float(out["loss_caps_temporal"].detach()), expected, rel_tol=0, abs_tol=1e-6)
     out["loss_caps_temporal"].backward()
     assert lin1.weight.grad is not None and float(lin1.weight.grad.abs().sum()) > 0
 

@@ -31,8 +31,8 @@ def test_every_group_registry_holds_the_documented_options():
 
     assert PROCESSES.names() == ["foptd", "perturbation", "foptd_perturbed"]
     assert REWARDS.names() == ["discrete", "continuous", "hybrid"]
-    assert EXPLORATION.names() == ["ou", "gaussian"] and ACTOR_HEADS.names() == ["tanh"]
-    assert ALGORITHMS.names() == ["ddpg"] and LOGGERS.names() == ["csv", "wandb", "none"]
+    assert EXPLORATION.names() == ["ou", "gaussian", "none"] and ACTOR_HEADS.names() == ["tanh"]
+    assert ALGORITHMS.names() == ["ddpg", "td3", "sac"] and LOGGERS.names() == ["csv", "wandb", "none"]
     assert CONTROLLERS.names() == ["pid", "open_loop", "policy", "capaci", "tuned_pi"]
 
 
