@@ -27,7 +27,8 @@ the recipe sets from the checkpointed update count), a third optimiser group for
 groups (``UpdatePhase.groups``), and the algorithm's own signature entries (``Agent.signature``).
 CAPS (``agent.caps``) adds its terms to the phase holding the actor loss, for every algorithm.
 
-Other seams: another actor head (the author-code reading's linear head): ``agents.ddpg.ACTOR_HEADS``.
+Other seams: another actor head (``tanh``, or the author-code reading's ``linear``, which SAC refuses):
+``agents.ddpg.ACTOR_HEADS``.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
+from torchrl.data import Unbounded
 
 from valve_torchrl.agents.caps import CAPSRegularizer, DeterministicAction, make_caps
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_exploration, make_loss
@@ -123,9 +125,12 @@ class Agent:
         self.optim.load_state_dict(state["optim"])
         self.noise.load_state_dict(state["exploration"])
 
-    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float) -> Path:
-        """Write the actor's deterministic mode as ``policy.pt`` (``agents.export``)."""
-        return export_policy(self.actor, obs_loc, obs_scale, action_spec, agent_dt, path)
+    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float, *,
+               actor: nn.Module | None = None, **declared) -> Path:
+        """Write the actor's deterministic mode (or ``actor``'s: a kept copy, ``training.keep``) as
+        ``policy.pt`` (``agents.export``; ``declared``: the face's head, command map, bounds and declarations)."""
+        return export_policy(self.actor if actor is None else actor, obs_loc, obs_scale, action_spec, agent_dt, path,
+                             **declared)
 
 
 #: ``algo.name`` -> ``builder(agent_cfg, algo_cfg, exploration_cfg, action_spec, *, fast_path, obs_dim) -> Agent``.
@@ -146,6 +151,10 @@ def _sac_actor(action_spec, actor_cfg, obs_dim: int) -> nn.Module:
     if actor_cfg.head != "tanh":
         raise ConfigError(f"agent.actor.head must be 'tanh' with algo=sac (its TanhNormal bounds the action to the "
                           f"spec), got {actor_cfg.head!r}")
+    if isinstance(action_spec, Unbounded):  # TanhNormal needs finite bounds to map its tanh to
+        raise ConfigError("algo=sac bounds the action to its spec, but the action spec is Unbounded "
+                          "(env.command_map=identity with valve.clip=false); use valve.clip=true (spec Bounded(0, 100)) "
+                          "or algo=ddpg|td3 with agent.actor.head=linear")
     return make_sac_actor(action_spec, actor_cfg.hidden, actor_cfg.activation, obs_dim)
 
 

@@ -3,9 +3,12 @@
 ``policy.pt`` is TorchScript, and loading TorchScript runs its graph. A ``checkpoint.pt`` holds
 only tensors and plain containers and is read with ``torch.load(weights_only=True)``; its
 ``signature`` says how the actor was built, so the same factory (the algorithm's, in
-``agents.builder.ACTORS``: DDPG's and TD3's deterministic actor, SAC's ``TanhNormal`` actor) builds it again, the checkpoint's actor weights are loaded into it, and the export face
-(``agents.export.exported_module``) wraps it exactly as ``policy.pt`` does. The result computes
-what the stage's ``policy.pt`` computes (tested).
+``agents.builder.ACTORS``: DDPG's and TD3's deterministic actor, SAC's ``TanhNormal`` actor)
+builds it again, the checkpoint's actor weights are loaded into it, and the export face
+(``agents.export.exported_module``, with the signature's head, command map, bounds and
+normalisation: ``agents.export.export_face``) wraps it exactly as ``policy.pt`` does. Under
+``train.keep=first_above`` the weights are the kept actor's (the checkpoint's ``kept`` entry), as
+in ``policy.pt``. The result computes what the stage's ``policy.pt`` computes (tested).
 
 ``actor_from_signature`` is the one place that maps a signature to an actor; a checkpoint
 written before the signature named its algorithm is DDPG's.
@@ -13,13 +16,14 @@ written before the signature named its algorithm is DDPG's.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
-from torchrl.data import Bounded
+from torchrl.data import Bounded, Unbounded
 
 from valve_torchrl.agents.builder import ACTORS
-from valve_torchrl.agents.export import ExportedPolicy, exported_module
+from valve_torchrl.agents.export import ExportedPolicy, export_face, exported_module
 from valve_torchrl.config import ActorConfig
 from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint, require_keys
 
@@ -33,8 +37,11 @@ _ACTOR_PREFIX = "actor_network_params."  # DDPGLoss, TD3Loss and SACLoss keep th
 
 def actor_from_signature(signature: dict[str, Any]):
     """A freshly initialised actor and its action spec, built as the signature's run built them."""
-    action_spec = Bounded(low=float(signature["action_low"]), high=float(signature["action_high"]),
-                          shape=tuple(signature["action_shape"]))
+    low, high, shape = float(signature["action_low"]), float(signature["action_high"]), tuple(signature["action_shape"])
+    if math.isinf(low) and math.isinf(high):  # the author-code reading's unbounded action
+        action_spec = Unbounded(shape=shape)
+    else:
+        action_spec = Bounded(low=low, high=high, shape=shape)
     actor_cfg = ActorConfig(hidden=list(signature["actor_hidden"]), activation=signature["actor_activation"],
                             head=signature.get("actor_head", "tanh"))  # checkpoints before agent.actor.head: tanh
     actor = ACTORS.get(signature.get("algo", "ddpg"))(action_spec, actor_cfg, int(signature["observation_shape"][-1]))
@@ -62,7 +69,9 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     require_keys(signature, ACTOR_SIGNATURE_KEYS, path, where=" in its signature")
     try:
         actor, action_spec = actor_from_signature(signature)
-        weights = {k[len(_ACTOR_PREFIX):]: v for k, v in state["loss"].items() if k.startswith(_ACTOR_PREFIX)}
+        kept = (state.get("kept") or {}).get("actor")  # train.keep=first_above: the kept actor, as policy.pt
+        weights = kept if kept is not None else {k[len(_ACTOR_PREFIX):]: v for k, v in state["loss"].items()
+                                                 if k.startswith(_ACTOR_PREFIX)}
         actor.load_state_dict(weights, strict=True)
     except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as err:
         raise CheckpointError(f"checkpoint: {path}: its actor weights do not fit its signature "
@@ -71,7 +80,7 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     if agent_dt is None:
         raise CheckpointError(f"checkpoint: {path} stores no agent.dt in its config, so the policy's sample "
                               "time is unknown")
-    return exported_module(actor, signature["obs_loc"], signature["obs_scale"], action_spec, float(agent_dt))
+    return exported_module(actor, action_spec=action_spec, agent_dt=float(agent_dt), **export_face(signature))
 
 
 def load_checkpoint_policy(path: str | Path) -> ExportedPolicy:
