@@ -11,7 +11,7 @@ import torch
 
 from valve_torchrl.agents.rebuild import load_checkpoint_policy
 from valve_torchrl.config import ConfigError
-from valve_torchrl.controllers.policy import load_policy
+from valve_torchrl.controllers.policy import declared, load_policy
 from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
@@ -153,3 +153,80 @@ def test_resuming_with_another_algorithm_is_refused_and_the_checkpoint_kept(app_
     with pytest.raises(CheckpointError, match=r"algo: checkpoint has 'td3', this run needs 'sac'"):
         run_training(app_cfg("train", [*TINY, "train.episodes=20", "algo=sac", "resume=true"]), tmp_path)
     assert ((tmp_path / "checkpoint.pt").read_bytes(), (tmp_path / "metrics.csv").read_bytes()) == good
+
+
+# ------------------------------------------------------------ the algorithms under reading=author_code
+# One env, one update a step (the author's schedule), 30-step episodes; keep_at below any return keeps
+# the agent after episode 1, so policy.pt is the kept actor, not the last one.
+AUTHOR = ["reading=author_code", "grade=I_1", "env.episode_steps=30", "agent.compile=false", "train.progress=false",
+          "logger=none", "train.validate_every=1000", "train.keep_at=-1e9", "train.keep_stop_at=null",
+          "train.checkpoint_every=1"]
+AUTHOR_FACE = {"command_map": "identity", "obs_norm": False, "error_integral": "euler"}
+OBS = torch.tensor([[50.0, 20.0, 400.0], [90.0, -30.0, -900.0], [30.0, 5.0, 10.0]])
+
+
+def _td3_linear(kept: dict) -> torch.Tensor:
+    """The author's actor FC(3) -> tanh -> FC(1) on the raw observation: the command in %, unclipped."""
+    w1, b1, w2, b2 = (kept[f"module.0.module.{k}"] for k in ("0.weight", "0.bias", "2.weight", "2.bias"))
+    return torch.tanh(OBS @ w1.T + b1) @ w2.T + b2
+
+
+def _sac_identity(kept: dict) -> torch.Tensor:
+    """SAC's deterministic mode on the raw observation: the loc half of its MLP through the safe tanh,
+    mapped to Bounded(0, 100), the command in %."""
+    w1, b1, w2, b2 = (kept[f"module.0.module.0.{k}"] for k in ("0.weight", "0.bias", "2.weight", "2.bias"))
+    loc = (torch.tanh(OBS @ w1.T + b1) @ w2.T + b2)[..., :1]
+    return 100.0 * (torch.tanh(loc).clamp(-1 + 1e-6, 1 - 1e-6) + 1.0) / 2.0
+
+
+@pytest.mark.parametrize(("over", "head", "bounds", "expected"), [
+    (["algo=td3", *CAPS], "linear", (-float("inf"), float("inf")), _td3_linear),
+    (["algo=sac", "agent.actor.head=tanh", "valve.clip=true"], "tanh", (0.0, 100.0), _sac_identity),
+], ids=["td3_caps", "sac_clip"])
+def test_each_algorithm_trains_under_the_author_code_reading_and_exports_its_kept_actor(over, head, bounds, expected,
+                                                                                       app_cfg, tmp_path):
+    cfg = [*AUTHOR, *over, "train.episodes=3"]
+    run_training(app_cfg("train", cfg), tmp_path / "whole")
+    ckpt = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
+    sig, kept = ckpt["signature"], ckpt["kept"]
+    assert (sig["algo"], sig["actor_head"], (sig["action_low"], sig["action_high"])) == (over[0][5:], head, bounds)
+    assert kept["episode"] == 1
+    policy = load_policy(tmp_path / "whole" / "policy.pt")
+    assert declared(policy) == {"head": head, **AUTHOR_FACE}
+    with torch.no_grad():
+        torch.testing.assert_close(policy(OBS), expected(kept["actor"]), rtol=1e-6, atol=1e-5)
+        torch.testing.assert_close(load_checkpoint_policy(tmp_path / "whole" / "checkpoint.pt")(OBS), policy(OBS),
+                                   rtol=0, atol=0)
+
+    def kill(counters):
+        if counters["episodes"] == 2:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", cfg), tmp_path / "killed", on_round=kill)
+    run_training(app_cfg("train", [*cfg, "resume=true"]), tmp_path / "killed")
+    again = load_checkpoint(tmp_path / "killed" / "checkpoint.pt")
+    assert ckpt["loss"].keys() == again["loss"].keys()
+    assert all(torch.equal(ckpt["loss"][k], again["loss"][k]) for k in ckpt["loss"])
+    assert all(torch.equal(kept["actor"][k], again["kept"]["actor"][k]) for k in kept["actor"])
+    assert _rows(tmp_path / "killed" / "metrics.csv") == _rows(tmp_path / "whole" / "metrics.csv")
+
+
+@pytest.mark.parametrize(("over", "found"), [
+    ([], r"^agent.actor.head must be 'tanh' with algo=sac"),  # the reading's linear head
+    (["agent.actor.head=tanh"], r"agent.actor.head=tanh bounds the action to its spec"),  # its Unbounded spec
+])
+def test_sac_under_the_author_code_reading_is_refused_naming_the_key_and_nothing_written(over, found, app_cfg,
+                                                                                        tmp_path):
+    with pytest.raises(ConfigError, match=found):
+        run_training(app_cfg("train", [*AUTHOR, "algo=sac", *over]), tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_sac_refuses_an_unbounded_spec_in_the_builder_too():
+    from valve_torchrl.agents.builder import ACTORS
+    from valve_torchrl.config import ActorConfig
+    from valve_torchrl.envs import COMMAND_MAPS
+
+    with pytest.raises(ConfigError, match=r"algo=sac bounds the action to its spec.*valve.clip=true"):
+        ACTORS.get("sac")(COMMAND_MAPS.get("identity")(False).spec((1,)), ActorConfig(), 3)

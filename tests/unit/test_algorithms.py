@@ -32,6 +32,7 @@ from valve_torchrl.config import (
     TD3AlgoConfig,
 )
 from valve_torchrl.controllers.policy import load_policy
+from valve_torchrl.envs import COMMAND_MAPS
 from valve_torchrl.envs.valve_env import ValveEnv
 
 SPEC = ValveEnv(batch_size=[1]).action_spec_unbatched  # [-1, 1], shape (1,)
@@ -97,6 +98,33 @@ def test_td3_target_smoothing_noise_is_clipped_then_the_action_to_its_bounds(a0,
     nearest = (targets[:, None] - expected[None]).abs().min(1)
     assert float(nearest.values.max()) < 1e-5
     assert set(nearest.indices.tolist()) == {0, 1}  # both signs of the noise occur
+
+
+def test_td3_target_on_the_author_codes_unbounded_spec_is_not_clamped():
+    """Under env.command_map=identity with valve.clip=false nothing bounds a': a0 +- c, beyond 1 too."""
+    unbounded = COMMAND_MAPS.get("identity")(False).spec((1,))
+    actor = make_actor(unbounded, [3], "tanh", head="linear")
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+        actor[0].module[-1].bias.fill_(0.9)  # the linear head's output: 0.9 for every state
+    torch.manual_seed(0)
+    critics = [ValueOperator(LinearQ(2.0, 0.0), in_keys=["observation", "action"]),
+               ValueOperator(LinearQ(-1.0, 0.5), in_keys=["observation", "action"])]
+    loss, _ = make_td3_loss(actor, critics, unbounded, 0.9, 1e-3, policy_noise=1e4, noise_clip=0.5)
+    targets = loss.value_loss(_batch(512, reward=1.0))[1]["target_value"]
+    expected = torch.tensor([_expected_target(a) for a in (0.4, 1.4)])  # the bounded spec would give 1.0
+    nearest = (targets[:, None] - expected[None]).abs().min(1)
+    assert float(nearest.values.max()) < 1e-5 and set(nearest.indices.tolist()) == {0, 1}
+
+
+@pytest.mark.parametrize(("command_map", "half"), [("affine", 1.0), ("identity", 50.0)])
+def test_td3_smoothing_noise_is_in_half_travel_units_under_either_command_map(command_map, half):
+    """algo.policy_noise 0.2 and noise_clip 0.5 are 10 % and 25 % of travel whether the action is in
+    [-1, 1] (affine) or in % (identity, Bounded(0, 100))."""
+    spec = COMMAND_MAPS.get(command_map)(True).spec((1,))
+    agent = make_agent(AgentConfig(), ExplorationConfig(), spec, algo=TD3AlgoConfig(), obs_dim=3)
+    assert (agent.loss.policy_noise, agent.loss.noise_clip) == (0.2 * half, 0.5 * half)
 
 
 def _td3_agent(policy_delay: int, fast: bool = True):
@@ -222,6 +250,23 @@ def test_caps_terms_are_euclidean_distances_of_actions_by_hand():
     assert math.isclose(float(out["loss_caps_temporal"]), temporal, rel_tol=1e-6)
     assert math.isclose(float(out["loss_caps_spatial"]), spatial, rel_tol=1e-5)
     assert set(CAPSRegularizer(policy, 0.7, 0.0, 0.0)(batch)) == {"loss_caps_temporal"}
+
+
+def test_caps_distances_are_in_half_travel_units_under_the_identity_map():
+    """The same policy in % (identity map: 50 x the affine map's action) gives the same terms."""
+    M = torch.tensor([[1.0, -2.0, 0.5]])
+    batch = TensorDict({"observation": torch.tensor([[0.1, 0.2, 0.3], [1.0, -1.0, 0.0]]),
+                        ("next", "observation"): torch.tensor([[0.2, 0.1, 0.3], [1.0, -1.5, 2.0]])}, [2])
+    torch.manual_seed(5)
+    affine = CAPSRegularizer(lambda s: s @ M.T, lambda_t=0.7, lambda_s=3.0, sigma_s=0.05)(batch)
+    torch.manual_seed(5)
+    identity = CAPSRegularizer(lambda s: 50.0 * (s @ M.T), lambda_t=0.7, lambda_s=3.0, sigma_s=0.05,
+                               action_scale=50.0)(batch)
+    for name in affine:
+        torch.testing.assert_close(identity[name], affine[name], rtol=1e-6, atol=0)
+    spec = COMMAND_MAPS.get("identity")(True).spec((1,))
+    on = make_agent(AgentConfig(caps=CAPSConfig(lambda_t=1.0)), ExplorationConfig(), spec, obs_dim=3)
+    assert on.update_phases()[0].forward.caps.action_scale == 50.0  # the builder takes it from the spec
 
 
 def test_caps_on_the_papers_actor_by_hand():

@@ -43,7 +43,13 @@ from torch import nn
 from torchrl.data import Unbounded
 
 from valve_torchrl.agents.caps import CAPSRegularizer, DeterministicAction, make_caps
-from valve_torchrl.agents.ddpg import make_actor, make_critic, make_exploration, make_loss
+from valve_torchrl.agents.ddpg import (
+    action_span,
+    make_actor,
+    make_critic,
+    make_exploration,
+    make_loss,
+)
 from valve_torchrl.agents.export import export_policy
 from valve_torchrl.agents.fast_path import FusedAdamStep, clip_grad_norms_
 from valve_torchrl.agents.sac import make_sac_actor, make_sac_loss
@@ -175,8 +181,13 @@ class _WithCAPS:
         return {**dict(out.items()), **self.caps(batch)}
 
 
-def _caps_terms(actor, agent: AgentConfig) -> tuple[CAPSRegularizer | None, tuple[str, ...]]:
-    caps = make_caps(DeterministicAction(actor), agent.caps)
+def _half_travel(action_spec) -> float:
+    """Action units per half of the valve's travel: 1 under the affine map, 50 under the identity map."""
+    return action_span(action_spec) / 2.0
+
+
+def _caps_terms(actor, agent: AgentConfig, action_spec) -> tuple[CAPSRegularizer | None, tuple[str, ...]]:
+    caps = make_caps(DeterministicAction(actor), agent.caps, action_scale=_half_travel(action_spec))
     return caps, (caps.loss_names if caps is not None else ())
 
 
@@ -195,7 +206,7 @@ def _ddpg(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, 
     optim = torch.optim.Adam([{"params": actor_params, "lr": agent.lr_actor},
                               {"params": critic_params, "lr": agent.lr_critic}], fused=True)
     names = ("loss_actor", "loss_value")
-    caps, caps_names = _caps_terms(actor, agent)
+    caps, caps_names = _caps_terms(actor, agent, action_spec)
     phases = None if caps is None else (  # without CAPS: the default phase, today's update exactly
         UpdatePhase(forward=_WithCAPS(loss, caps), loss_names=(*names, *caps_names), clip=[actor_params, critic_params]),)
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
@@ -231,8 +242,9 @@ def _td3(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
     """TD3: the DDPG's actor, two critics, ``TD3Loss``; critic phase every update, actor phase delayed."""
     actor = ACTORS.get("td3")(action_spec, agent.actor, obs_dim)
     critics = _critics(agent, obs_dim, action_spec.shape[-1], 2)
+    half = _half_travel(action_spec)  # algo.policy_noise and noise_clip are in half-travel units under either map
     loss, target_updater = make_td3_loss(actor, critics, action_spec, agent.gamma, agent.tau,
-                                         policy_noise=algo.policy_noise, noise_clip=algo.noise_clip,
+                                         policy_noise=algo.policy_noise * half, noise_clip=algo.noise_clip * half,
                                          loss_function=algo.loss_function, fast_path=fast_path)
     policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
                                      exploration.decay, theta=exploration.theta, dt=agent.dt)
@@ -240,7 +252,7 @@ def _td3(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
     critic_params = list(loss.qvalue_network_params.values(True, True))  # both critics, stacked
     optim = torch.optim.Adam([{"params": actor_params, "lr": agent.lr_actor},
                               {"params": critic_params, "lr": agent.lr_critic}], fused=True)
-    caps, caps_names = _caps_terms(actor, agent)
+    caps, caps_names = _caps_terms(actor, agent, action_spec)
     actor_forward = _TD3Actor(loss) if caps is None else _WithCAPS(_TD3Actor(loss), caps)
     phases = (
         UpdatePhase(forward=_TD3Critic(loss), loss_names=("loss_qvalue",), clip=[critic_params], groups=(1,),
@@ -273,7 +285,7 @@ def _sac(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
         groups.append({"params": [loss.log_alpha], "lr": algo.lr_alpha})
     optim = torch.optim.Adam(groups, fused=True)
     names = ("loss_actor", "loss_qvalue", "loss_alpha")
-    caps, caps_names = _caps_terms(actor, agent)
+    caps, caps_names = _caps_terms(actor, agent, action_spec)
     phases = None if caps is None else (
         UpdatePhase(forward=_WithCAPS(loss, caps), loss_names=(*names, *caps_names), clip=[actor_params, critic_params]),)
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,

@@ -14,14 +14,15 @@ it, each a batch mean of per-sample Euclidean norms:
 
 Choices (ours, documented in the README):
 
-- ``pi`` is the actor's **deterministic** action in its own units, ``[-1, 1]`` for the valve's
-  travel (``1`` = 50 % of travel): the DDPG/TD3 actor itself, SAC's deterministic mode (the
-  TanhNormal's tanh of the mean), which is what ``policy.pt`` runs;
+- ``pi`` is the actor's **deterministic** action in half-travel units, ``[-1, 1]`` for the valve's
+  travel (``1`` = 50 % of travel; the affine map's own units, the identity map's % divided by 50):
+  the DDPG/TD3 actor itself, SAC's deterministic mode (the TanhNormal's tanh of the mean), which
+  is what ``policy.pt`` runs;
 - ``s_t, s_{t+1}`` are the replay batch's ``observation`` and ``("next", "observation")``: the
   transition's own next state (at a terminal step, the terminal observation, as stored);
 - ``s~`` is drawn in the **normalised** observation space the actor sees (``env.obs_loc``,
   ``env.obs_scale``: ``sigma_s = 0.04`` is 1 flow unit on ``y`` and ``e`` and 40 flow-seconds on
-  ``int e``), from the global torch generator (checkpointed, so a resumed run draws the same);
+  ``int e``; under ``env.obs_norm=false`` the actor sees raw units, and so does ``sigma_s``), from the global torch generator (checkpointed, so a resumed run draws the same);
 - both evaluations of each term carry the gradient to the actor's parameters (the critic is not
   involved).
 
@@ -61,12 +62,17 @@ class CAPSRegularizer(nn.Module):
         Weights of the temporal and spatial terms (>= 0; 0 leaves a term out).
     sigma_s : float
         Standard deviation of the spatial perturbation, normalised observation units.
+    action_scale : float
+        Action units per half of the valve's travel (``agents.ddpg.action_span / 2``): 1 under
+        ``env.command_map=affine``, 50 under ``identity`` (the action in %); the distances are
+        taken in half-travel units, so one ``lambda`` means the same under either map.
     """
 
-    def __init__(self, policy, lambda_t: float, lambda_s: float, sigma_s: float):
+    def __init__(self, policy, lambda_t: float, lambda_s: float, sigma_s: float, action_scale: float = 1.0):
         super().__init__()
         self.policy = policy
         self.lambda_t, self.lambda_s, self.sigma_s = float(lambda_t), float(lambda_s), float(sigma_s)
+        self.action_scale = float(action_scale)
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -77,16 +83,21 @@ class CAPSRegularizer(nn.Module):
     def forward(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """``{"loss_caps_temporal": ..., "loss_caps_spatial": ...}`` (the terms that are on), scalars."""
         obs = batch.get("observation")
-        action = self.policy(obs)
+        action = self._action(obs)
         out = {}
         if self.lambda_t > 0:
-            next_action = self.policy(batch.get(("next", "observation")))
+            next_action = self._action(batch.get(("next", "observation")))
             out["loss_caps_temporal"] = self.lambda_t * torch.linalg.vector_norm(action - next_action, dim=-1).mean()
         if self.lambda_s > 0:
             perturbed = obs + self.sigma_s * torch.randn_like(obs)
             out["loss_caps_spatial"] = self.lambda_s * torch.linalg.vector_norm(
-                action - self.policy(perturbed), dim=-1).mean()
+                action - self._action(perturbed), dim=-1).mean()
         return out
+
+    def _action(self, obs: torch.Tensor) -> torch.Tensor:
+        """The policy's action in half-travel units (unchanged under the affine map: no op in the graph)."""
+        action = self.policy(obs)
+        return action if self.action_scale == 1.0 else action / self.action_scale
 
 
 class DeterministicAction(nn.Module):
@@ -107,8 +118,8 @@ class DeterministicAction(nn.Module):
             return self.actor(td).get(self.out_key)
 
 
-def make_caps(policy, cfg: CAPSConfig) -> CAPSRegularizer | None:
+def make_caps(policy, cfg: CAPSConfig, action_scale: float = 1.0) -> CAPSRegularizer | None:
     """The CAPS terms of ``agent.caps`` for ``policy``, or ``None`` when both weights are 0."""
     if not caps_enabled(cfg):
         return None
-    return CAPSRegularizer(policy, cfg.lambda_t, cfg.lambda_s, cfg.sigma_s)
+    return CAPSRegularizer(policy, cfg.lambda_t, cfg.lambda_s, cfg.sigma_s, action_scale=action_scale)

@@ -14,6 +14,10 @@
 
 from __future__ import annotations
 
+import math
+
+import torch
+from torchrl.data import Unbounded
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 from valve_torchrl.agents.fast_path import FusedSoftUpdate
@@ -32,13 +36,19 @@ def make_td3_loss(actor, critics: list, action_spec, gamma: float, tau: float, *
     critics : list of ValueOperator
         The Q networks (two for TD3), ``(observation, action) -> state_action_value``, same shape.
     action_spec : TensorSpec
-        Bounds of the smoothed target action.
+        Bounds of the smoothed target action (``TD3Loss``'s ``bounds=(-inf, inf)`` for an
+        ``Unbounded`` spec: the author-code reading's action, which nothing clips).
     policy_noise, noise_clip : float
         Standard deviation and clip of the target smoothing noise, action units.
     fast_path : bool
         ``FusedSoftUpdate`` (one fused lerp) or TorchRL's ``SoftUpdate``.
     """
-    loss = TD3Loss(actor, list(critics), action_spec=action_spec, num_qvalue_nets=len(critics),
+    if isinstance(action_spec, Unbounded):  # the identity map without the valve's clip: nothing to clamp a' to
+        shape = tuple(action_spec.shape)
+        bound = {"bounds": (torch.full(shape, -math.inf), torch.full(shape, math.inf))}
+    else:
+        bound = {"action_spec": action_spec}
+    loss = TD3Loss(actor, list(critics), **bound, num_qvalue_nets=len(critics),
                    policy_noise=policy_noise, noise_clip=noise_clip, loss_function=loss_function,
                    delay_actor=True, delay_qvalue=True)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
