@@ -14,6 +14,13 @@ and declares what it was trained with, as module attributes the evaluation reads
 
 Files written before these attributes existed are the paper's reading: ``tanh``, ``affine``,
 normalised, ``continuous`` (``controllers.policy.declared``).
+
+Every algorithm exports its actor's deterministic action through the same face: DDPG's and
+TD3's actor is deterministic (MLP, then the ``tanh`` or ``linear`` head); SAC's
+``ProbabilisticActor`` (``tanh`` head only) exports its deterministic mode, the ``TanhNormal``'s
+``deterministic_sample``: the ``loc`` half of the MLP's output through TorchRL's safe tanh
+(``tanh`` clamped to ``1 - 1e-6`` in float32, ``tanh_limit``), then mapped to the bounds
+(``deterministic_body``).
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from torch import nn
 
 from valve_torchrl.io import atomic_write_bytes
 
-__all__ = ["ExportedPolicy", "export_face", "export_policy", "exported_module"]
+__all__ = ["ExportedPolicy", "deterministic_body", "export_face", "export_policy", "exported_module"]
 
 #: What a checkpoint signature written before the author-code reading implied.
 _FACE_DEFAULTS = {"actor_head": "tanh", "command_map": "affine", "obs_norm": True, "error_integral": "continuous"}
@@ -45,10 +52,14 @@ def export_face(signature: dict) -> dict:
 
 class ExportedPolicy(nn.Module):
     """``u = map(head(mlp((obs - loc) / scale)))`` (module docstring); the paper's reading is
-    ``u = 50 (a + 1)``, ``a = low + (high - low) (tanh(mlp((obs - loc) / scale)) + 1) / 2``."""
+    ``u = 50 (a + 1)``, ``a = low + (high - low) (tanh(mlp((obs - loc) / scale)) + 1) / 2``.
+
+    ``tanh_limit < 1`` clamps the ``tanh`` head to ``[-tanh_limit, tanh_limit]`` (SAC's safe tanh).
+    """
 
     def __init__(self, mlp: nn.Sequential, loc, scale, low, high, agent_dt: float, head: str = "tanh",
-                 command_map: str = "affine", obs_norm: bool = True, error_integral: str = "continuous"):
+                 command_map: str = "affine", obs_norm: bool = True, error_integral: str = "continuous",
+                 tanh_limit: float = 1.0):
         super().__init__()
         self.mlp = mlp
         self.register_buffer("loc", torch.as_tensor(loc, dtype=torch.float32).clone())
@@ -60,11 +71,14 @@ class ExportedPolicy(nn.Module):
         self.command_map = str(command_map)
         self.obs_norm = bool(obs_norm)
         self.error_integral = str(error_integral)
+        self.tanh_limit = float(tanh_limit)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         a = self.mlp((obs - self.loc) / self.scale)
         if self.head == "tanh":
             a = torch.tanh(a)
+            if self.tanh_limit < 1.0:
+                a = a.clamp(-self.tanh_limit, self.tanh_limit)
             a = self.low + (self.high - self.low) * (a + 1.0) / 2.0
         else:
             a = torch.clamp(a, self.low, self.high)  # the env's clip to a bounded spec
@@ -73,21 +87,51 @@ class ExportedPolicy(nn.Module):
         return a
 
 
+class _Loc(nn.Module):
+    """The first ``n`` outputs: the ``loc`` half of ``NormalParamExtractor``'s input (its ``chunk(2, -1)``)."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        self.n = int(n)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., : self.n]
+
+
+def deterministic_body(actor) -> tuple[list[nn.Module], float]:
+    """The layers of the actor's deterministic path before its output head, and the tanh's limit.
+
+    A ``ProbabilisticActor`` (SAC: MLP, ``NormalParamExtractor``, ``TanhNormal`` without
+    ``tanh_loc``) gives its MLP and the ``loc`` half of its output, with the safe tanh's limit;
+    any other actor (DDPG, TD3: ``TensorDictModule(MLP)``, then the tanh or linear head) its MLP, limit 1.
+    """
+    from torchrl.modules import ProbabilisticActor
+
+    if isinstance(actor, ProbabilisticActor):
+        mlp, extractor = actor[0].module  # TensorDictModule(Sequential(MLP, NormalParamExtractor))
+        del extractor  # its scale is not part of the deterministic action
+        n_out = mlp[-1].out_features
+        return [*mlp, _Loc(n_out // 2)], 1.0 - torch.finfo(torch.float32).resolution
+    return list(actor[0].module), 1.0  # TensorDictModule(MLP) before the output head
+
+
 def exported_module(actor, loc, scale, action_spec, agent_dt: float, *, head: str = "tanh",
                     command_map: str = "affine", obs_norm: bool = True,
                     error_integral: str = "continuous", bounds: tuple[float, float] | None = None) -> ExportedPolicy:
-    """A detached copy of the actor's MLP behind the export face (a plain, scriptable module).
+    """A detached copy of the actor's deterministic path behind the export face (a plain, scriptable module).
 
     ``bounds`` are the action bounds to clamp or scale to (``envs.commands.CommandMap.export_bounds``;
     ``-inf, inf`` for an unbounded spec); None reads them from the bounded ``action_spec``.
     """
-    mlp = actor[0].module  # TensorDictModule(MLP) before the output head
-    plain = nn.Sequential(*(copy.deepcopy(layer) for layer in mlp)).cpu().eval()
+    layers, tanh_limit = deterministic_body(actor)
+    if tanh_limit < 1.0 and head != "tanh":
+        raise ValueError(f"a TanhNormal actor (algo=sac) exports through the tanh head only, got head={head!r}")
+    plain = nn.Sequential(*(copy.deepcopy(layer) for layer in layers)).cpu().eval()
     for p in plain.parameters():
         p.requires_grad_(False)
     low, high = (action_spec.space.low, action_spec.space.high) if bounds is None else bounds
     return ExportedPolicy(plain, loc, scale, low, high, agent_dt, head=head, command_map=command_map,
-                          obs_norm=obs_norm, error_integral=error_integral)
+                          obs_norm=obs_norm, error_integral=error_integral, tanh_limit=tanh_limit)
 
 
 def export_policy(actor, loc, scale, action_spec, agent_dt: float, path: str | Path, **declared) -> Path:

@@ -5,7 +5,7 @@ once, in ``config.ranges.RANGES``, and checked by ``check_ranges`` first. What i
 the rules that involve more than one key (``valve.fD <= valve.fS``, a period that is a multiple of
 ``sim.dt``, at least one update per collector batch), the lengths of lists, the devices, and the
 plant's own kinds. A key whose values map to code (``reward.kind``, ``exploration.kind``,
-``logger.kind``, ``agent.algo``, ``controller.kind``) is checked by that code's registry, which
+``logger.kind``, ``algo.name``, ``controller.kind``) is checked by that code's registry, which
 holds the one list of options (``valve_torchrl.registry``); ``training.curriculum.run_training``
 and ``evaluation.run_evaluation`` call those checks before anything runs.
 """
@@ -17,6 +17,7 @@ import torch
 from valve_torchrl.config.ranges import check_numbers, check_ranges, check_value, range_of
 from valve_torchrl.config.schemas import (
     AgentConfig,
+    AlgoConfig,
     EnvConfig,
     EvaluateConfig,
     ExplorationConfig,
@@ -42,6 +43,7 @@ __all__ = [
     "require",
     "validate_controller",
     "validate_agent",
+    "validate_algo",
     "validate_env",
     "validate_evaluate",
     "validate_noise",
@@ -162,6 +164,7 @@ def validate_train(cfg: TrainConfig) -> None:
     validate_reward(cfg.reward)
     validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)
     validate_agent(cfg.agent, cfg.exploration)
+    validate_algo(cfg.algo, cfg.agent)
     _validate_schedule(cfg)
     _validate_validation_step(cfg)
     check_device(cfg.sim.device, "sim.device")
@@ -207,3 +210,22 @@ def validate_evaluate(cfg: EvaluateConfig, controllers=None) -> None:
     for name, ctrl in (controllers or {}).items():
         validate_controller(ctrl, cfg.sim.dt, "controller" if name == composed else f"controllers[{name}]",
                             valve_clip=cfg.valve.clip)
+
+
+def validate_algo(algo: AlgoConfig, agent: AgentConfig) -> None:
+    """The algorithm's numbers (``algo.*``; its name is checked by ``agents.builder.ALGORITHMS``) and CAPS's."""
+    caps = agent.caps
+    for key in ("lambda_t", "lambda_s", "sigma_s"):
+        require(getattr(caps, key) >= 0, f"agent.caps.{key}", ">= 0", getattr(caps, key))
+    require(caps.lambda_s == 0 or caps.sigma_s > 0, "agent.caps.sigma_s",
+             f"> 0 when agent.caps.lambda_s = {caps.lambda_s} > 0 (the spatial term needs a perturbation)", caps.sigma_s)
+    if hasattr(algo, "loss_function"):
+        require(algo.loss_function in ("l2", "l1", "smooth_l1"), "algo.loss_function", "l2, l1 or smooth_l1",
+                algo.loss_function)
+    if hasattr(algo, "policy_delay"):  # TD3
+        require(algo.policy_delay >= 1, "algo.policy_delay", ">= 1 update", algo.policy_delay)
+        require(algo.policy_noise >= 0, "algo.policy_noise", ">= 0 (action units)", algo.policy_noise)
+        require(algo.noise_clip >= 0, "algo.noise_clip", ">= 0 (action units)", algo.noise_clip)
+    if hasattr(algo, "alpha_init"):  # SAC
+        require(algo.alpha_init > 0, "algo.alpha_init", "> 0", algo.alpha_init)
+        require(algo.lr_alpha > 0, "algo.lr_alpha", "> 0", algo.lr_alpha)

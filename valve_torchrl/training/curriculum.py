@@ -33,7 +33,7 @@ from typing import Any
 import torch
 from torchrl.data.replay_buffers.samplers import Sampler
 
-from valve_torchrl.agents.builder import ALGORITHMS
+from valve_torchrl.agents.builder import ACTORS, ALGORITHMS
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
 from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS
@@ -53,7 +53,7 @@ __all__ = ["TrainPlan", "check_options", "plan_stages", "run_training"]
 def check_options(cfg: TrainConfig) -> None:
     """Every key of a training config that names code, against its registry (``ConfigError``)."""
     for registry, value in ((REWARDS, cfg.reward.kind), (EXPLORATION, cfg.exploration.kind),
-                            (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.agent.algo),
+                            (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.algo.name),
                             (ACTOR_HEADS, cfg.agent.actor.head)):
         registry.check(value)
     check_reading(cfg)
@@ -69,12 +69,15 @@ def check_options(cfg: TrainConfig) -> None:
 
 def check_reading(cfg: TrainConfig) -> None:
     """The reading's switches (README "Two readings of the paper") against their registries, and
-    the actor head against the action spec the command map and the valve give (``ConfigError``)."""
+    the actor head and the algorithm's actor against the action spec the command map and the valve
+    give (``ConfigError``)."""
     for registry, value in ((ENV_RESETS, cfg.env.reset), (COMMAND_MAPS, cfg.env.command_map),
                             (ERROR_INTEGRALS, cfg.env.error_integral), (KEEP_RULES, cfg.train.keep)):
         registry.check(value)
     spec = COMMAND_MAPS.get(cfg.env.command_map)(cfg.valve.clip).spec((1,))
     ACTOR_HEADS.get(cfg.agent.actor.head)(spec)  # a tanh head refuses an unbounded spec, naming the keys
+    with torch.random.fork_rng(devices=[]):  # the algorithm's actor on that spec (SAC: tanh head, bounded
+        ACTORS.get(cfg.algo.name)(spec, cfg.agent.actor, 3)  # spec), without a draw from the run's generator
 
 
 def plan_stages(plan: TrainPlan) -> list[StageSpec]:
