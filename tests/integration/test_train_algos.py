@@ -150,7 +150,9 @@ def test_the_algo_group_composes_each_option_with_its_own_schema(compose_cfg, ap
 def test_resuming_with_another_algorithm_is_refused_and_the_checkpoint_kept(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, "train.episodes=10", "algo=td3"]), tmp_path)
     good = (tmp_path / "checkpoint.pt").read_bytes(), (tmp_path / "metrics.csv").read_bytes()
-    with pytest.raises(CheckpointError, match=r"algo: checkpoint has 'td3', this run needs 'sac'"):
+    # The resume's config check (training.resume) names the algorithm before the checkpoint's
+    # signature is read; init_from (above) meets the signature's refusal.
+    with pytest.raises(ConfigError, match=r"(?s)resume=true refuses.*algo.name: 'td3' on disk, 'sac' now"):
         run_training(app_cfg("train", [*TINY, "train.episodes=20", "algo=sac", "resume=true"]), tmp_path)
     assert ((tmp_path / "checkpoint.pt").read_bytes(), (tmp_path / "metrics.csv").read_bytes()) == good
 

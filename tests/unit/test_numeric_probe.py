@@ -227,7 +227,8 @@ def _reachable() -> set[type]:
                 stack.extend(typing.get_args(t))
 
     for schema in (schemas.TrainConfig, schemas.EvaluateConfig, schemas.StabilityConfig, schemas.FrontierConfig,
-                   schemas.ReportConfig, *(CONTROLLERS.get(k).schema for k in CONTROLLERS.names())):
+                   schemas.ReportConfig, *(CONTROLLERS.get(k).schema for k in CONTROLLERS.names()),
+                   *schemas.ALGO_SCHEMAS.values()):  # algo=td3|sac: the train app's other options
         walk(schema)
     return seen
 
@@ -240,7 +241,7 @@ def test_every_cross_key_exception_is_needed():
 
 
 def test_every_numeric_field_of_every_schema_declares_its_range():
-    everything = {getattr(schemas, name) for name in schemas.__all__}
+    everything = {getattr(schemas, name) for name in schemas.__all__ if isinstance(getattr(schemas, name), type)}
     assert everything <= _reachable(), "schemas no app reaches (the probe would miss them)"
     missing = [f"{s.__name__}.{k.name}" for s in everything for k in numeric_keys(s) if k.range is None]
     assert not missing, f"declare their ranges in valve_torchrl/config/ranges.py RANGES: {missing}"
