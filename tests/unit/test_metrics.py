@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from valve_torchrl.plant.metrics import MetricsAccumulator, compute_metrics
+from valve_torchrl.plant.metrics import MetricsAccumulator, WearCounter, compute_metrics
 
 H = 0.5
 
@@ -76,3 +76,20 @@ def test_segments_give_the_same_metrics(cut):
     parts = acc.result()
     for k, v in whole.items():
         np.testing.assert_allclose(parts[k].numpy().astype(float), v.numpy().astype(float), rtol=1e-12, err_msg=k)
+
+
+def test_wear_counter_per_step_by_hand():
+    """The env's per-step form: the hand example of test_valve_wear_by_hand cut into steps of 2,
+    each step's own counts, summing to the whole; reversals carried across the cuts."""
+    x = f64([5.0, 7.0, 7.0, 4.0, 4.0, 6.0])
+    u = f64([6.0, 8.0, 8.0, 3.0, 3.0, 6.0])
+    wear = WearCounter(f64(5.0), f64(5.0))
+    steps = [tuple(v.item() for v in wear.update(u[:, i:i + 2], x[:, i:i + 2])) for i in (0, 2, 4)]
+    # (travel, reversals, |du|): dx = (0, 2), (0, -3), (0, 2); du = (1, 2), (0, -5), (0, 3)
+    assert steps == [(2.0, 0.0, 3.0), (3.0, 1.0, 5.0), (2.0, 1.0, 3.0)]
+    # A masked reset starts the masked runs afresh from rest (no carried sign, new rest state)
+    wear = WearCounter(f64(0.0, 0.0), f64(0.0, 0.0))
+    wear.update(f64([1.0], [1.0]), f64([1.0], [1.0]))
+    wear.reset(f64(9.0, 9.0), f64(9.0, 9.0), mask=torch.tensor([False, True]))
+    travel, rev, tv = wear.update(f64([0.0], [8.0]), f64([0.0], [8.0]))
+    assert travel.tolist() == [1.0, 1.0] and rev.tolist() == [1.0, 0.0] and tv.tolist() == [1.0, 1.0]

@@ -124,6 +124,12 @@ class Controller(ABC):
     dt: float  # sample time, s
     prefilter: ContinuousLTI | None = None  # driven by e; its states feed ``output``
     sequential: bool = False
+    # ``output`` keeps memory from one sample instant to the next (an RL policy's previous command
+    # or its history of flows and commands): the engine then calls it exactly once per committed
+    # instant, never over a speculative chunk whose tail it would discard.
+    stateful_output: bool = False
+    # ``output`` also reads the valve position (a positioner's reading): ``output(c, r, y, x)``.
+    measures_valve: bool = False
 
     @abstractmethod
     def initial_state(self, r0: torch.Tensor, y0: torch.Tensor, u0: torch.Tensor) -> torch.Tensor:
@@ -131,7 +137,11 @@ class Controller(ABC):
 
     @abstractmethod
     def output(self, c: torch.Tensor, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
-        """Command ``u`` (%), from pre-filter states ``c`` ``(B, K, n_c)`` and ``(B, K)`` signals."""
+        """Command ``u`` (%), from pre-filter states ``c`` ``(B, K, n_c)`` and ``(B, K)`` signals.
+
+        A controller with ``measures_valve`` takes a fourth argument, the valve position ``x``
+        (%, ``(B, K)``) at each step before that step's valve update.
+        """
 
     def step(self, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
         """One step of a sequential controller, ``(B,)`` -> ``(B,)``."""
@@ -182,7 +192,8 @@ class LoopEngine:
         self.every = steps_per(controller.dt, h)
         proc = plant.process
         self.dtype, self.device = proc.Phi.dtype, proc.Phi.device
-        self.max_chunk = 1 if controller.sequential and self.every == 1 else int(max_chunk)
+        one_at_a_time = controller.sequential or controller.stateful_output
+        self.max_chunk = 1 if one_at_a_time and self.every == 1 else int(max_chunk)
         self._chunk = min(64, self.max_chunk)
         self.proc_powers = ScanPowers(proc.Phi, self.max_chunk)
         self._m_full = proc.m.to(self.device).expand(plant.batch)  # whole-step delay, (B,)
@@ -442,7 +453,7 @@ class LoopEngine:
         K, maps, proc = self.every, self._period, self.plant.process
         y0 = _apply(self.z, self._C_col)[:, 0]  # flow at the instant, (B,)
         y0_meas = y0 if d_out is None else y0 + d_out[:, 0]
-        u = self.controller.output(self.c[:, None], r_seen[:, :1], y0_meas[:, None])[:, 0]
+        u = self._output(self.c[:, None], r_seen[:, :1], y0_meas[:, None])[:, 0]
         if torch.isnan(u).any():
             raise FloatingPointError(f"NaN in the loop: controller {type(self.controller).__name__} returned "
                                      f"NaN at step {self.n} (t = {self.n * self.h:.3f} s)")
@@ -474,8 +485,18 @@ class LoopEngine:
         the instant alone or a stretch of the hold.
         """
         if self.every == 1 or self.n % self.every == 0:
-            return self.controller.output(C_now, r_seen, y_meas)
+            return self._output(C_now, r_seen, y_meas)
         return self.u[:, None].expand_as(r_seen)
+
+    def _output(self, C_now, r_seen, y_meas) -> torch.Tensor:
+        """The controller's output map; a valve-measuring controller also gets the position.
+
+        Over a speculative chunk the valve is stuck at ``self.x`` up to the first slip, and the
+        steps after it are discarded, so ``self.x`` is the position each committed step sees.
+        """
+        if self.controller.measures_valve:
+            return self.controller.output(C_now, r_seen, y_meas, self.x[:, None].expand_as(r_seen))
+        return self.controller.output(C_now, r_seen, y_meas)
 
     def _push_history(self, n_acc: int, x_stuck: torch.Tensor, x_new: torch.Tensor) -> None:
         """Record ``x`` for the committed steps: ``x_stuck`` for all but the last, then ``x_new``."""

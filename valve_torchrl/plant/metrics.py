@@ -15,7 +15,10 @@ simulator step (``t = n h``):
   ``valve_reversals`` = sign changes of ``dx`` (zeros skipped), ``control_tv = sum |du|``.
 
 One code path serves whole traces and long runs: ``compute_metrics`` feeds a whole trace to a
-``MetricsAccumulator`` as one segment.
+``MetricsAccumulator`` as one segment. The valve-wear counts are a ``WearCounter`` of their own,
+which the training env also runs, one agent step at a time, for the reward's wear costs
+(``reward.travel_weight`` and kin): an episode's per-step costs sum to what ``compute_metrics``
+gives for its trace.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import math
 
 import torch
 
-__all__ = ["METRIC_KEYS", "MetricsAccumulator", "compute_metrics"]
+__all__ = ["METRIC_KEYS", "MetricsAccumulator", "WearCounter", "compute_metrics"]
 
 METRIC_KEYS = (
     "iae", "ise", "itae", "overshoot_pct", "settling_time_s", "rise_time_s", "ss_error",
@@ -33,6 +36,63 @@ METRIC_KEYS = (
 
 _BAND = 0.02  # settling band, fraction of the step
 _RISE = (0.1, 0.9)
+
+
+class WearCounter:
+    """Valve travel, valve reversals and command variation of consecutive segments, batched.
+
+    SPEC section 3's wear metrics, counted from the loop's rest state ``(x0, u0)`` before the
+    first segment: ``travel = sum |dx|``, ``reversals`` = sign changes of ``dx`` with zeros skipped
+    (the last nonzero sign is carried from one segment to the next), ``tv = sum |du|``. Each
+    :meth:`update` returns the segment's own counts, so a run cut into segments of any length
+    (the evaluation's long segments, or the env's agent steps) sums to the counts of the whole.
+
+    Parameters
+    ----------
+    x0, u0 : torch.Tensor
+        Valve position and command at rest before the run, %, shape ``(B,)``.
+    """
+
+    def __init__(self, x0: torch.Tensor, u0: torch.Tensor):
+        self.x_prev, self.u_prev = x0.to(torch.float64).clone(), u0.to(torch.float64).clone()
+        self.last_sign = torch.zeros_like(self.x_prev)  # sign of the last nonzero dx (0: none yet)
+
+    def reset(self, x0: torch.Tensor, u0: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Start (the ``mask``ed runs) afresh from rest at ``(x0, u0)``, each ``(B,)``."""
+        if mask is None:
+            self.__init__(x0, u0)
+            return
+        self.x_prev = torch.where(mask, x0.to(torch.float64), self.x_prev)
+        self.u_prev = torch.where(mask, u0.to(torch.float64), self.u_prev)
+        self.last_sign = torch.where(mask, 0.0, self.last_sign)
+
+    def update(self, u: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The next ``K`` steps' command and valve position, ``(B, K)``, %.
+
+        Returns
+        -------
+        travel, reversals, tv : torch.Tensor
+            This segment's ``sum |dx|`` (%), reversals (a count, float64) and ``sum |du|`` (%),
+            each ``(B,)``.
+        """
+        u, x = u.to(torch.float64), x.to(torch.float64)
+        dx = torch.diff(x, dim=1, prepend=self.x_prev[:, None])
+        travel = dx.abs().sum(1)
+        tv = torch.diff(u, dim=1, prepend=self.u_prev[:, None]).abs().sum(1)
+        reversals = self._reversals(torch.sign(dx))
+        self.x_prev, self.u_prev = x[:, -1].clone(), u[:, -1].clone()
+        return travel, reversals, tv
+
+    def _reversals(self, sign: torch.Tensor) -> torch.Tensor:
+        """Sign changes between consecutive nonzero entries, carrying the last sign across segments."""
+        K = sign.shape[1]
+        idx = torch.arange(K, device=sign.device).expand_as(sign)
+        last_idx = torch.where(sign != 0, idx, torch.full_like(idx, -1)).cummax(1).values
+        filled = torch.where(last_idx >= 0, sign.gather(1, last_idx.clamp(min=0)), self.last_sign[:, None])
+        before = torch.cat([self.last_sign[:, None], filled[:, :-1]], 1)
+        rev = ((sign != 0) & (before != 0) & (sign != before)).sum(1)
+        self.last_sign = filled[:, -1].clone()
+        return rev.to(torch.float64)
 
 
 class MetricsAccumulator:
@@ -57,8 +117,7 @@ class MetricsAccumulator:
         self.ss_start = self.n_steps - max(1, math.ceil(0.1 * self.n_steps))
         zeros = torch.zeros_like(x0, dtype=torch.float64)
         self.sums = {k: zeros.clone() for k in ("iae", "ise", "itae", "ss", "travel", "tv", "rev")}
-        self.x_prev, self.u_prev = x0.to(torch.float64).clone(), u0.to(torch.float64).clone()
-        self.last_sign = zeros.clone()  # sign of the last nonzero dx (0: none yet)
+        self.wear = WearCounter(x0, u0)
         self.step = step_from is not None
         if self.step:
             self.y0, self.r_end = step_from.to(torch.float64), step_to.to(torch.float64)
@@ -79,25 +138,13 @@ class MetricsAccumulator:
         s["ise"] += ((r - y) ** 2).sum(1) * h
         s["itae"] += (ae * n * h).sum(1) * h
         s["ss"] += ae[:, n >= self.ss_start].sum(1)
-        dx = torch.diff(x, dim=1, prepend=self.x_prev[:, None])
-        s["travel"] += dx.abs().sum(1)
-        s["tv"] += torch.diff(u, dim=1, prepend=self.u_prev[:, None]).abs().sum(1)
-        s["rev"] += self._reversals(torch.sign(dx))
-        self.x_prev, self.u_prev = x[:, -1].clone(), u[:, -1].clone()
+        travel, reversals, tv = self.wear.update(u, x)
+        s["travel"] += travel
+        s["tv"] += tv
+        s["rev"] += reversals
         if self.step:
             self._update_step(y, n0)
         self.n_seen += K
-
-    def _reversals(self, sign: torch.Tensor) -> torch.Tensor:
-        """Sign changes between consecutive nonzero entries, carrying the last sign across segments."""
-        K = sign.shape[1]
-        idx = torch.arange(K, device=sign.device).expand_as(sign)
-        last_idx = torch.where(sign != 0, idx, torch.full_like(idx, -1)).cummax(1).values
-        filled = torch.where(last_idx >= 0, sign.gather(1, last_idx.clamp(min=0)), self.last_sign[:, None])
-        before = torch.cat([self.last_sign[:, None], filled[:, :-1]], 1)
-        rev = ((sign != 0) & (before != 0) & (sign != before)).sum(1)
-        self.last_sign = filled[:, -1].clone()
-        return rev.to(torch.float64)
 
     def _update_step(self, y: torch.Tensor, n0: int) -> None:
         span = self.span[:, None]
