@@ -8,6 +8,8 @@ defaults:
   - valve: from_grade
   - noise: none
   - reward: hybrid
+  - obs: paper           # what the policy observes: paper | prev_command | valve_position | history
+  - action: absolute     # how its action becomes the command: absolute | incremental | residual_pi
   - agent: ddpg_paper
   - exploration: ou
   - logger: csv

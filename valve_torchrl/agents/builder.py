@@ -64,20 +64,20 @@ class Agent:
         self.optim.load_state_dict(state["optim"])
         self.noise.load_state_dict(state["exploration"])
 
-    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float) -> Path:
-        """Write the actor as ``policy.pt`` (``agents.export``)."""
-        return export_policy(self.actor, obs_loc, obs_scale, action_spec, agent_dt, path)
+    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float, io=None) -> Path:
+        """Write the actor as ``policy.pt`` (``agents.export``), declaring ``io`` (a ``PolicyIO``)."""
+        return export_policy(self.actor, obs_loc, obs_scale, action_spec, agent_dt, path, io)
 
 
-#: ``agent.algo`` -> ``builder(agent_cfg, exploration_cfg, action_spec, fast_path) -> Agent``.
+#: ``agent.algo`` -> ``builder(agent_cfg, exploration_cfg, action_spec, fast_path, obs_dim=3) -> Agent``.
 ALGORITHMS: Registry[Callable[..., Agent]] = Registry("agent.algo")
 
 
 @ALGORITHMS.register("ddpg")
-def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool) -> Agent:
+def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool, obs_dim: int = 3) -> Agent:
     """The paper's DDPG: actor, two-path critic, ``DDPGLoss``, OU noise, one Adam for both."""
-    actor = make_actor(action_spec, agent.actor.hidden, agent.actor.activation, head=agent.actor.head)
-    critic = make_critic(agent.critic.state_cells, agent.critic.action_cells)
+    actor = make_actor(action_spec, agent.actor.hidden, agent.actor.activation, obs_dim=obs_dim, head=agent.actor.head)
+    critic = make_critic(agent.critic.state_cells, agent.critic.action_cells, obs_dim=obs_dim)
     loss, target_updater = make_loss(actor, critic, agent.gamma, agent.tau, fast_path=fast_path)
     policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
                                      exploration.decay, theta=exploration.theta, dt=agent.dt)
@@ -91,9 +91,11 @@ def _ddpg(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_
                  loss_names=("loss_actor", "loss_value"), fast_path=fast_path)
 
 
-def make_agent(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool = True) -> Agent:
-    """The agent of ``agent.algo`` (a name of ``ALGORITHMS``) for an env's unbatched action spec."""
-    return ALGORITHMS.get(agent.algo)(agent, exploration, action_spec, fast_path)
+def make_agent(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool = True,
+               obs_dim: int = 3) -> Agent:
+    """The agent of ``agent.algo`` (a name of ``ALGORITHMS``) for an env's unbatched action spec and
+    observation width ``obs_dim`` (the ``obs=`` kind's; 3 for the paper's)."""
+    return ALGORITHMS.get(agent.algo)(agent, exploration, action_spec, fast_path, obs_dim=obs_dim)
 
 
 def make_update(agent: Agent, grad_clip: float, compile: bool, *, extra_keys: tuple = (), td_error: bool = False):

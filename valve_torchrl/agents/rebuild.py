@@ -20,6 +20,7 @@ from torchrl.data import Bounded
 
 from valve_torchrl.agents.ddpg import make_actor
 from valve_torchrl.agents.export import ExportedPolicy, exported_module
+from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint, require_keys
 
 __all__ = ["ACTOR_SIGNATURE_KEYS", "actor_from_signature", "load_checkpoint_policy", "policy_from_checkpoint"]
@@ -70,7 +71,11 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     if agent_dt is None:
         raise CheckpointError(f"checkpoint: {path} stores no agent.dt in its config, so the policy's sample "
                               "time is unknown")
-    return exported_module(actor, signature["obs_loc"], signature["obs_scale"], action_spec, float(agent_dt))
+    try:  # checkpoints from before obs= and action= hold none: the paper's
+        io = PolicyIO.from_dict(state.get("policy_io"))
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"checkpoint: {path}: its policy_io entry cannot be used ({err})") from None
+    return exported_module(actor, signature["obs_loc"], signature["obs_scale"], action_spec, float(agent_dt), io)
 
 
 def load_checkpoint_policy(path: str | Path) -> ExportedPolicy:

@@ -15,10 +15,10 @@ from typing import Any
 from valve_torchrl.plant.nominal import NOMINAL
 
 __all__ = [
-    "ActorConfig", "AgentConfig", "AnalysisConfig", "CapaciConfig", "CriticConfig", "CurriculumConfig",
+    "ActionConfig", "ActorConfig", "AgentConfig", "AnalysisConfig", "CapaciConfig", "CriticConfig", "CurriculumConfig",
     "EnvConfig", "EstimationConfig", "EvaluateConfig", "ExplorationConfig", "FrontierBoundsConfig",
     "FrontierConfig", "FrontierGridConfig", "FrontierSpecConfig", "GaussianConfig", "GradeConfig",
-    "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "OpenLoopConfig", "PIDConfig",
+    "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "ObsConfig", "OpenLoopConfig", "PIDConfig",
     "PRBSConfig", "PlantConfig", "PolicyControllerConfig", "ReferenceConfig", "ReportConfig", "RewardConfig",
     "SimConfig", "StabilityConfig", "StageConfig", "TrainConfig", "TrainLoopConfig", "TunedPIConfig",
     "VibrationConfig", "ValveConfig",
@@ -193,6 +193,12 @@ class RewardConfig:
     max_flow: float = 200.0  # reading: the paper's Max_Flow is not given
     scale: float = 1.0  # RewardScaling(scale=...) after the env
     clip: list[float] | None = None  # RewardClipping(low, high) instead, e.g. [0, 1]
+    # Wear costs, subtracted every agent step (0: off, today's reward bit for bit), counted as
+    # plant.metrics counts them over the step's simulator steps: reward -= travel_weight x the
+    # valve travel (%), reversal_weight x the valve reversals, command_weight x |u_t - u_{t-1}| (%).
+    travel_weight: float = 0.0
+    reversal_weight: float = 0.0
+    command_weight: float = 0.0
 
 
 @dataclass
@@ -207,6 +213,25 @@ class EnvConfig:
     obs_loc: list[float] = field(default_factory=lambda: [60.0, 0.0, 0.0])
     obs_scale: list[float] = field(default_factory=lambda: [25.0, 25.0, 1000.0])
     device: str = "cpu"
+
+
+@dataclass
+class ObsConfig:
+    """What the policy observes (``controllers.observation``): ``(y, e, int e)`` and the kind's entries."""
+
+    name: str = "paper"
+    kind: str = "paper"  # a name of controllers.observation.OBSERVATIONS
+    k: int | None = None  # history: the last k pairs (y, u); null for the other kinds
+
+
+@dataclass
+class ActionConfig:
+    """How the actor's action becomes the valve command (``controllers.actions``)."""
+
+    name: str = "absolute"
+    kind: str = "absolute"  # a name of controllers.actions.ACTIONS
+    delta_max: float | None = None  # incremental, residual_pi: % of travel per agent step
+    tau_c: float | None = None  # residual_pi: the SIMC PI's closed-loop time constant, s (null: tight, = L)
 
 
 @dataclass
@@ -309,6 +334,8 @@ class TrainConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)

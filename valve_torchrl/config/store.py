@@ -24,6 +24,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
 from valve_torchrl.config.schemas import (
+    ActionConfig,
     AgentConfig,
     CurriculumConfig,
     EvaluateConfig,
@@ -32,6 +33,7 @@ from valve_torchrl.config.schemas import (
     GradeConfig,
     LoggerConfig,
     NoiseConfig,
+    ObsConfig,
     PlantConfig,
     ReferenceConfig,
     ReportConfig,
@@ -53,6 +55,8 @@ GROUP_SCHEMAS = {
     "noise": NoiseConfig,
     "reference": ReferenceConfig,
     "reward": RewardConfig,
+    "obs": ObsConfig,
+    "action": ActionConfig,
     "agent": AgentConfig,
     "exploration": ExplorationConfig,
     "logger": LoggerConfig,

@@ -89,6 +89,9 @@ def validate_reward(reward: RewardConfig) -> None:
     require(reward.scale > 0, "reward.scale", "> 0", reward.scale)
     require(reward.clip is None or (len(reward.clip) == 2 and reward.clip[0] < reward.clip[1]),
              "reward.clip", "null or [low, high] with low < high", reward.clip)
+    for key in ("travel_weight", "reversal_weight", "command_weight"):
+        w = getattr(reward, key)
+        require(w >= 0 and w < float("inf"), f"reward.{key}", ">= 0 and finite (a wear cost, subtracted)", w)
 
 
 def validate_env(env: EnvConfig, sim_dt: float, agent_dt: float) -> None:

@@ -5,6 +5,14 @@
 exactly what the training env observed: ``e`` against the reference the controller sees, and the
 error integral run every simulator step (``ERROR_INTEGRATOR``), sampled every ``dt``.
 
+A policy trained with another ``obs=`` or ``action=`` declares them as module attributes
+(``controllers.policy_io``: ``obs_kind``, ``obs_keys``, ``obs_k``, ``action_kind``,
+``action_delta_max``, ``action_Kp``, ``action_Ki``). Its input is then ``(..., width)``, the
+declared keys in order, and its output the policy's part of the command in % (the increment, or
+the residual on top of the PI); ``PolicyController`` builds that input with the same ``Observer``
+as the training env, and makes the command with the same ``ActionMap``. A file without the
+attributes (every ``policy.pt`` written before them) is the paper's ``(..., 3)`` absolute policy.
+
 **Trust.** A TorchScript file is code: loading it runs its graph, so load only ``policy.pt``
 files you trust. ``policy=`` also takes a training ``checkpoint.pt`` (any file named
 ``checkpoint*.pt`` or ``*.ckpt``): it is read with ``torch.load(weights_only=True)``, which only
@@ -21,12 +29,14 @@ from pathlib import Path
 import torch
 
 from valve_torchrl.controllers.base import ERROR_INTEGRATOR
+from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.plant.loop import Controller
+from valve_torchrl.registry import ConfigError
 
-__all__ = ["OBS_DIM", "MissingPolicyError", "PolicyController", "PolicyError", "is_checkpoint_name",
+__all__ = ["OBS_DIM", "MissingPolicyError", "PolicyController", "PolicyError", "declared_io", "is_checkpoint_name",
            "load_policy"]
 
-OBS_DIM = 3  # (y, e, int e): what the loop feeds a policy (SPEC section 5)
+OBS_DIM = 3  # (y, e, int e): what the loop feeds a paper policy (SPEC section 5)
 
 
 class PolicyError(ValueError):
@@ -55,16 +65,18 @@ def load_policy(path: str | Path | None) -> torch.nn.Module:
     Returns
     -------
     torch.nn.Module
-        Maps ``(..., 3)`` observations in physical units to ``(..., 1)`` valve % and carries
-        ``agent_dt`` (s) as an attribute.
+        Maps ``(..., width)`` observations in physical units (``(..., 3)`` for a paper policy) to
+        ``(..., 1)`` valve %, and carries ``agent_dt`` (s) and its declared ``PolicyIO``
+        attributes (if any) as attributes.
 
     Raises
     ------
     MissingPolicyError
         No path, or no file there.
     PolicyError
-        An unreadable TorchScript file, or a policy whose input or output shape does not fit
-        the loop (the message names the file and both shapes).
+        An unreadable TorchScript file, a policy whose declared observation or action is unknown
+        or inconsistent, or whose input or output shape does not fit the loop (the message names
+        the file and both shapes).
     valve_torchrl.training.checkpoint.CheckpointError
         A checkpoint that is corrupt or carries no usable signature.
     """
@@ -117,20 +129,36 @@ def _declared_input_dim(module: torch.nn.Module) -> int | None:
     return None
 
 
+def declared_io(module: torch.nn.Module, path: str | Path = "<policy>") -> PolicyIO:
+    """The observation and action a policy module declares (none declared: the paper's).
+
+    Raises
+    ------
+    PolicyError
+        An unknown kind, bad parameters, or keys that do not match the kind (naming the file).
+    """
+    try:
+        return PolicyIO.from_attributes(module)
+    except (ConfigError, TypeError, ValueError) as err:
+        raise PolicyError(f"policy: {path} declares an observation or action this package cannot build: {err}") from None
+
+
 def _check_shapes(module: torch.nn.Module, path: Path) -> None:
-    """Refuse a policy whose input or output does not fit ``(..., 3) -> (..., 1)``."""
-    feeds = f"(..., {OBS_DIM}) = (y, e, int e)"
+    """Refuse a policy whose input or output does not fit ``(..., width) -> (..., 1)``."""
+    io = declared_io(module, path)
+    width = io.width
+    feeds = f"(..., {width}) = ({', '.join(io.keys)})"
     try:
         with torch.no_grad():
-            probe = module(torch.zeros(1, OBS_DIM))
+            probe = module(torch.zeros(1, width))
     except Exception as err:
         n_in = _declared_input_dim(module)
-        if n_in is not None and n_in != OBS_DIM:
+        if n_in is not None and n_in != width:
             raise PolicyError(f"policy: {path} takes inputs of shape (..., {n_in}), but this loop feeds {feeds}") from None
-        raise PolicyError(f"policy: {path} cannot take inputs of shape (1, {OBS_DIM}), what this loop feeds "
+        raise PolicyError(f"policy: {path} cannot take inputs of shape (1, {width}), what this loop feeds "
                           f"({feeds}): {type(err).__name__}: {_last_line(err)}") from None
     if tuple(probe.shape) != (1, 1):
-        raise PolicyError(f"policy: {path} maps inputs of shape (1, {OBS_DIM}) to {tuple(probe.shape)}; "
+        raise PolicyError(f"policy: {path} maps inputs of shape (1, {width}) to {tuple(probe.shape)}; "
                           "this loop needs (1, 1), one valve command in %")
 
 
@@ -146,7 +174,14 @@ def _last_line(err: BaseException) -> str:
 
 
 class PolicyController(Controller):
-    """Evaluates a policy module at its sample instants; the command is held in between."""
+    """Evaluates a policy module at its sample instants; the command is held in between.
+
+    The module's declared ``PolicyIO`` (none: the paper's) gives the observation, built by the
+    training env's ``Observer``, and the ``ActionMap`` from its output to the command. A kind
+    with memory (a previous command, a history, an incremental action) starts at rest at each
+    reset of the loop and makes the controller ``stateful_output``; one that reads the valve
+    position makes it ``measures_valve`` (``plant.loop.Controller``).
+    """
 
     prefilter = ERROR_INTEGRATOR
 
@@ -157,15 +192,36 @@ class PolicyController(Controller):
             raise ValueError("controller.dt: the policy file stores no sample time; set controller.dt")
         self.dt = float(dt if dt is not None else stored)
         self._device = None
+        self.io = declared_io(module)
+        self.observer, self.action_map = self.io.observer(), self.io.action_map()
+        self.stateful_output = self.observer.has_memory or self.action_map.has_memory
+        self.measures_valve = self.observer.measures_valve
+        self._paper = self.io == PolicyIO()  # the paper's policy: today's two lines, unchanged
+        self._u_rest: torch.Tensor | None = None
 
     def initial_state(self, r0, y0, u0):
+        self._u_rest = u0.clone()  # the memory fills at the first instant, from the flow seen there
         return torch.zeros(r0.shape[0], 1, dtype=r0.dtype, device=r0.device)
 
-    def output(self, c, r_seen, y_meas):
+    def output(self, c, r_seen, y_meas, x=None):
         if self._device != r_seen.device:
             self.module = self.module.to(r_seen.device)
             self._device = r_seen.device
-        obs = torch.stack([y_meas, r_seen - y_meas, c[..., 0]], -1).to(torch.float32)
+        e, int_e = r_seen - y_meas, c[..., 0]
+        if self._paper:
+            obs = torch.stack([y_meas, e, int_e], -1).to(torch.float32)
+            with torch.no_grad():
+                u = self.module(obs)[..., 0]
+            return u.to(r_seen.dtype)
+        if self._u_rest is not None:  # the first instant after a reset
+            y_now = y_meas.reshape(y_meas.shape[0], -1)[:, 0]
+            self.observer.reset(y_now, self._u_rest.to(y_meas.dtype))
+            self.action_map.reset(self._u_rest.to(y_meas.dtype))
+            self._u_rest = None
+        obs = self.observer.observe(y_meas, e, int_e, x).to(torch.float32)
         with torch.no_grad():
-            u = self.module(obs)[..., 0]
-        return u.to(r_seen.dtype)
+            p = self.module(obs)[..., 0].to(r_seen.dtype)
+        u = self.action_map.command(p, e, int_e)
+        self.action_map.commit(u)
+        self.observer.record(y_meas, u)
+        return u

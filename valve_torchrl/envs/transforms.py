@@ -5,6 +5,9 @@
   training range within about +-2); errors are within about +-80 (scale 25); the error integral
   of a loop that settles in tens of seconds is a few thousand flow-seconds at most early on, and
   ``Ti = Kp/Ki = 80 s`` for the paper's PID, so 1000 puts it on the error's scale after ~40 s.
+  Those are ``env.obs_loc``/``env.obs_scale``; the ``obs=`` kind's further entries extend them
+  (``controllers.observation``: a past flow as the flow, a command or a valve position, in the
+  travel [0, 100] %, with loc 50 and scale 50).
 - ``StepCounter`` for the 150-step horizon (the env truncates at the same horizon).
 - ``InitTracker`` (the OU noise resets with each episode), ``RewardSum`` (the episode return, of
   the unscaled reward, as the paper plots it).
@@ -26,6 +29,7 @@ from torchrl.envs import (
 )
 
 from valve_torchrl.config import EnvConfig, RewardConfig
+from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.plant.signals import Disturbances
 
@@ -33,7 +37,7 @@ __all__ = ["make_env", "observation_norm"]
 
 
 def observation_norm(loc, scale) -> ObservationNorm:
-    """``(obs - loc) / scale`` on the physical ``(y, e, int e)``."""
+    """``(obs - loc) / scale`` on the physical observation (``(y, e, int e)`` and the kind's entries)."""
     return ObservationNorm(
         loc=torch.as_tensor(loc, dtype=torch.float32),
         scale=torch.as_tensor(scale, dtype=torch.float32),
@@ -56,18 +60,24 @@ def make_env(
     agent_dt: float,
     disturbances: Disturbances | None = None,
     seed: int | None = None,
+    io: PolicyIO | None = None,
 ) -> TransformedEnv:
-    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values)."""
+    """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values).
+
+    ``io`` is the observation kind and action map (``controllers.policy_io.policy_io``); the
+    default is the paper's.
+    """
+    io = io or PolicyIO()
     base = ValveEnv(
         batch_size=(env_cfg.num_envs,),
         L=L, f_s=f_s, f_d=f_d, k=k, T=T, plant_kind=plant_kind,
         sim_dt=sim_dt, agent_dt=agent_dt, episode_steps=env_cfg.episode_steps,
         reward_cfg=reward_cfg, disturbances=disturbances,
         reference_base=env_cfg.reference_base, reference_high=env_cfg.reference_high,
-        device=env_cfg.device, seed=seed,
+        device=env_cfg.device, seed=seed, io=io,
     )
     transforms = [
-        observation_norm(env_cfg.obs_loc, env_cfg.obs_scale),
+        observation_norm(*io.norm(env_cfg.obs_loc, env_cfg.obs_scale)),
         StepCounter(max_steps=env_cfg.episode_steps),
         InitTracker(),
         RewardSum(),

@@ -3,12 +3,25 @@
 Each agent step holds the valve command for ``agent_dt / sim_dt`` simulator steps of the same
 ``LoopEngine`` the evaluation uses (no second copy of the physics), then observes
 
-    observation = (y, e, int e)   flow, error against the reference the agent sees, and the error
-                                  integral run every simulator step (physical units)
+    observation = (y, e, int e, ...)   flow, error against the reference the agent sees, and the
+                                       error integral run every simulator step (physical units),
+                                       then the ``obs=`` kind's entries (``controllers.observation``)
 
-exactly as ``controllers.PolicyController`` computes them at evaluation time. The action is a tanh
-output ``a`` in [-1, 1], mapped affinely to ``u = 50 (a + 1)`` % open; actions outside [-1, 1] are
-clipped, a NaN action is an error.
+built by the same ``Observer`` that ``controllers.PolicyController`` uses at evaluation time. The
+action is a tanh output ``a`` in [-1, 1] (outside it, clipped; NaN is an error), and the
+``action=`` kind's ``ActionMap`` (``controllers.actions``) makes it the command: ``absolute``,
+the paper's ``u = 50 (a + 1)`` % open; ``incremental``, ``u_{t-1} + delta_max a``; ``residual_pi``,
+a SIMC PI plus ``delta_max a``. The observer and the map come from one ``PolicyIO``
+(``controllers.policy_io``), which ``policy.pt`` declares.
+
+The reward is the ``reward=`` family of the seen error (``envs.rewards``), minus the wear costs
+``reward.travel_weight`` x the valve travel over the step (%), ``reward.reversal_weight`` x its
+valve reversals and ``reward.command_weight`` x ``|u_t - u_{t-1}|`` (%), counted by
+``plant.metrics.WearCounter`` from the step's simulator steps exactly as the evaluation's metrics
+count them (an episode's costs sum to ``compute_metrics`` of its trace). The costs are paid on
+every step, the terminal one too (where the out-of-range penalty replaces the tracking reward).
+With any weight set, the step's ``valve_travel``, ``valve_reversals`` and ``command_change`` are
+also in the tensordict; with all weights 0 (the default) nothing of this runs.
 
 At reset (all envs, or those in the ``_reset`` mask) the reference and the initial flow are drawn
 independently as the author's reset function does, ``20 + randint(1..80) + U(0, 1)``, and the loop
@@ -27,22 +40,29 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from valve_torchrl.config import RewardConfig
+from valve_torchrl.controllers.actions import ActionMap
 from valve_torchrl.controllers.base import HeldCommand
+from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.envs.rewards import reward
 from valve_torchrl.plant.loop import LoopEngine, Plant, steps_per
+from valve_torchrl.plant.metrics import WearCounter
 from valve_torchrl.plant.nominal import NOMINAL
 from valve_torchrl.plant.signals import Disturbances, random_levels
 
-__all__ = ["ValveEnv", "action_to_command", "command_to_action"]
+__all__ = ["WEAR_KEYS", "ValveEnv", "action_to_command", "command_to_action"]
+
+#: The per-step wear entries (with any wear weight set): travel %, reversals, |du| %.
+WEAR_KEYS = ("valve_travel", "valve_reversals", "command_change")
 
 
 def action_to_command(a: torch.Tensor) -> torch.Tensor:
-    """Normalised action in [-1, 1] to valve command in % (affine)."""
-    return 50.0 * (a + 1.0)
+    """Normalised action in [-1, 1] to valve command in %: ``action=absolute``'s map (affine)."""
+    return ActionMap.gain * (a + ActionMap.shift)
 
 
 def command_to_action(u: torch.Tensor) -> torch.Tensor:
-    return u / 50.0 - 1.0
+    """The inverse of :func:`action_to_command`."""
+    return u / ActionMap.gain - ActionMap.shift
 
 
 class ValveEnv(EnvBase):
@@ -66,6 +86,9 @@ class ValveEnv(EnvBase):
         Reward family; the default is the hybrid reward.
     disturbances : Disturbances, optional
         Noise placements (``noise=`` group), drawn per episode from the env's generator.
+    io : PolicyIO, optional
+        The observation kind and the action map (``obs=``, ``action=``); the default is the
+        paper's ``(y, e, int e)`` and absolute action.
     """
 
     batch_locked = True
@@ -89,6 +112,7 @@ class ValveEnv(EnvBase):
         reference_high: int = 80,
         device: torch.device | str | None = "cpu",
         seed: int | None = None,
+        io: PolicyIO | None = None,
     ):
         batch_size = torch.Size(batch_size)
         if len(batch_size) != 1 or batch_size[0] < 1:
@@ -113,6 +137,12 @@ class ValveEnv(EnvBase):
         self.substeps = steps_per(agent_dt, sim_dt, "agent.dt")
         self.episode_steps = int(episode_steps)
         self.reward_cfg = reward_cfg or RewardConfig()
+        self.io = io or PolicyIO()
+        self.observer, self.action_map = self.io.observer(), self.io.action_map()
+        rc = self.reward_cfg
+        self._wear_weights = (rc.travel_weight, rc.reversal_weight, rc.command_weight)
+        zeros = torch.zeros(B, dtype=torch.float64, device=self.device)
+        self._wear = WearCounter(zeros, zeros) if any(self._wear_weights) else None  # reset at every reset
         self.disturbances = disturbances or Disturbances()
         self.reference_base, self.reference_high = float(reference_base), int(reference_high)
         self.plant = Plant.build(plant_kind, k, T, L, f_s, f_d, sim_dt, B, device=self.device)
@@ -135,11 +165,14 @@ class ValveEnv(EnvBase):
     def _make_spec(self) -> None:
         B = self.batch_size
         f32 = torch.float32
+        wear = {key: Unbounded(shape=(*B, 1), dtype=f32, device=self.device)
+                for key in (WEAR_KEYS if self._wear is not None else ())}
         self.observation_spec = Composite(
-            observation=Unbounded(shape=(*B, 3), dtype=f32, device=self.device),
+            observation=Unbounded(shape=(*B, self.observer.width), dtype=f32, device=self.device),
             reference=Unbounded(shape=(*B, 1), dtype=f32, device=self.device),
             valve_position=Bounded(0.0, 100.0, shape=(*B, 1), dtype=f32, device=self.device),
             plant_params=Unbounded(shape=(*B, 3), dtype=f32, device=self.device),  # L, fS, fD
+            **wear,
             shape=B,
         )
         self.action_spec = Bounded(-1.0, 1.0, shape=(*B, 1), dtype=f32, device=self.device)
@@ -186,7 +219,7 @@ class ValveEnv(EnvBase):
         """The observation entries for seen flow ``y`` and error ``e``, plus ``extra`` entries."""
         return TensorDict(
             {
-                "observation": torch.stack([y, e, self.engine.c[:, 0]], -1).to(torch.float32),
+                "observation": self.observer.observe(y, e, self.engine.c[:, 0], self.engine.x).to(torch.float32),
                 "reference": self._reference_f32,
                 "valve_position": self.engine.x[:, None].to(torch.float32),
                 "plant_params": self.params,
@@ -221,29 +254,53 @@ class ValveEnv(EnvBase):
             self.engine.reset(full_y0, self.reference, mask=mask)
         self._reference_f32 = self.reference[:, None].to(torch.float32)  # constant over an episode
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
-        return self._observe(*self._seen(), done=false, terminated=false.clone(), truncated=false.clone())
+        y, e = self._seen()
+        # The policy's memory starts at rest: the loop's command at rest, the flow seen now
+        self.observer.reset(y, self.engine.u, mask)
+        self.action_map.reset(self.engine.u, mask)
+        extra = {}
+        if self._wear is not None:
+            self._wear.reset(self.engine.x, self.engine.u, mask)
+            extra = {key: torch.zeros(B, 1, dtype=torch.float32, device=self.device) for key in WEAR_KEYS}
+        return self._observe(y, e, done=false, terminated=false.clone(), truncated=false.clone(), **extra)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.batch_size[0])
-        # Out-of-range actions are clipped to the spec's [-1, 1], i.e. the valve's [0, 100] %.
+        # Out-of-range actions are clipped to the spec's [-1, 1] (absolute: the valve's [0, 100] %).
         # A NaN survives the clip, and the engine refuses it before it changes any state.
-        self.command.command = action_to_command(action.clamp(-1.0, 1.0).to(torch.float64))
+        amap = self.action_map
+        u = amap.command(amap.pct(action.clamp(-1.0, 1.0).to(torch.float64)), self._last_e, self.engine.c[:, 0])
+        self.command.command = u
         K = self.substeps
         d_ref, d_in, d_out = self._disturbance_at(0, K)
         r_seen = self.reference[:, None].expand(-1, K)
         if d_ref is not None:
             r_seen = r_seen + d_ref
         try:
-            self.engine.run(r_seen, d_in, d_out, record=False)
+            rec = self.engine.run(r_seen, d_in, d_out, record=self._wear is not None)
         except FloatingPointError:
             bad = torch.isnan(action).nonzero().flatten().tolist()
             if not bad:
                 raise
             raise FloatingPointError(f"action: NaN in envs {bad}; the env's state is unchanged") from None
+        # The step ran: the instant's flow and command go into the policy's memory
+        if self.observer.has_memory:
+            self.observer.record(self._last_y, u)
+        if amap.has_memory:
+            amap.commit(u)
         self.t_step.add_(1)  # in place: see _seen
         y, e = self._seen()
         r, out_of_range = reward(self.reward_cfg, y, e)
+        extra = {} if self._wear is None else self._wear_costs(rec)
+        if extra:
+            r = r - extra.pop("cost")
         terminated = out_of_range[:, None]
         truncated = (self.t_step >= self.episode_steps)[:, None] & ~terminated
         return self._observe(y, e, reward=r[:, None].to(torch.float32), done=terminated | truncated,
-                             terminated=terminated, truncated=truncated)
+                             terminated=terminated, truncated=truncated, **extra)
+
+    def _wear_costs(self, rec) -> dict[str, torch.Tensor]:
+        """The step's wear (``WEAR_KEYS``, float32 ``(B, 1)``) and its ``cost`` (float64 ``(B,)``)."""
+        wear = self._wear.update(rec.u, rec.x)  # travel %, reversals, |du| %, each (B,)
+        cost = sum(w * v for w, v in zip(self._wear_weights, wear, strict=True) if w)
+        return {"cost": cost, **{key: v[:, None].to(torch.float32) for key, v in zip(WEAR_KEYS, wear, strict=True)}}

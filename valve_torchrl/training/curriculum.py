@@ -34,6 +34,7 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from valve_torchrl.agents.builder import ALGORITHMS
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
+from valve_torchrl.controllers.policy_io import policy_io
 from valve_torchrl.envs.rewards import REWARDS
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.training.loggers import LOGGERS
@@ -51,6 +52,7 @@ def check_options(cfg: TrainConfig) -> None:
                             (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.agent.algo),
                             (ACTOR_HEADS, cfg.agent.actor.head)):
         registry.check(value)
+    policy_io(cfg.obs, cfg.action, cfg.plant)  # obs=, action= and their keys (the residual's PI on this plant)
     target = str(cfg.agent.sampler.get("_target_"))
     module, _, name = target.rpartition(".")
     try:  # what hydra.utils.instantiate will import (hydra's get_class would also log the failure)
@@ -70,6 +72,7 @@ def plan_stages(plan: TrainPlan) -> list[StageSpec]:
     for i, stage_cfg in enumerate(plan.stage_cfgs if cur.stages is not None else ()):
         try:  # each stage's physics: the command line's keys against each grade's
             validate_train(stage_cfg)
+            policy_io(stage_cfg.obs, stage_cfg.action, stage_cfg.plant)  # the residual's PI on the stage's plant
         except ConfigError as err:
             raise ConfigError(f"{err} (in curriculum stage {i + 1}, grade {stage_cfg.grade.name})") from None
     if cur.stages is None:

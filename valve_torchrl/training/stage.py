@@ -39,6 +39,7 @@ from valve_torchrl.agents.export import exported_module
 from valve_torchrl.agents.fast_path import fast_path_enabled
 from valve_torchrl.config import GradeConfig, TrainConfig
 from valve_torchrl.controllers.policy import PolicyController
+from valve_torchrl.controllers.policy_io import LEGACY_SIGNATURE, PolicyIO, policy_io
 from valve_torchrl.envs.transforms import make_env
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
@@ -60,7 +61,7 @@ __all__ = ["METRICS_COLUMNS", "STAGE_FILES", "StageResult", "StageSpec", "metric
 
 STAGE_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv")
 #: Signature keys added after the first checkpoints were written, with the value those implied.
-SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh"}
+SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh", **LEGACY_SIGNATURE}
 
 
 def metrics_columns(loss_names: tuple[str, ...]) -> tuple[str, ...]:
@@ -157,8 +158,9 @@ def train_stage(
 
     # Create the env, the agent and the replay buffer
     env = make_stage_env(cfg, seed)
-    action_spec = env.action_spec_unbatched
-    agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path))
+    action_spec, io = env.action_spec_unbatched, env.base_env.io
+    agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path),
+                       obs_dim=io.width)
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
 
@@ -201,7 +203,7 @@ def train_stage(
                 on_round(state.state_dict())
 
     # Export the policy and the stage's summary
-    agent.export(out_dir / "policy.pt", cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
+    agent.export(out_dir / "policy.pt", *io.norm(cfg.env.obs_loc, cfg.env.obs_scale), action_spec, cfg.agent.dt, io)
     _write_stage_json(out_dir, stage, state)
     return _result(out_dir, state)
 
@@ -211,7 +213,12 @@ def make_stage_env(cfg: TrainConfig, seed: int):
     """The stage's batched training env (``envs.make_env``) on its plant and valve."""
     return make_env(cfg.env, cfg.reward, plant_kind=cfg.plant.kind, k=cfg.plant.k, T=cfg.plant.T, L=cfg.plant.L,
                     f_s=cfg.valve.fS, f_d=cfg.valve.fD, sim_dt=cfg.sim.dt, agent_dt=cfg.agent.dt,
-                    disturbances=make_disturbances(cfg.noise), seed=seed)
+                    disturbances=make_disturbances(cfg.noise), seed=seed, io=stage_policy_io(cfg))
+
+
+def stage_policy_io(cfg: TrainConfig) -> PolicyIO:
+    """The stage's observation kind and action map (``obs=``, ``action=``; the PI on the stage's plant)."""
+    return policy_io(cfg.obs, cfg.action, cfg.plant)
 
 
 def make_collector(env, policy, collect_steps: int, episode_steps: int, *, rounds_left: int,
@@ -228,8 +235,10 @@ def make_collector(env, policy, collect_steps: int, episode_steps: int, *, round
 
 def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
     """What a checkpoint must match to be loaded into this run."""
+    io = stage_policy_io(cfg)
+    obs_loc, obs_scale = io.norm(cfg.env.obs_loc, cfg.env.obs_scale)
     return {
-        "observation_shape": [3],
+        "observation_shape": [io.width],
         "action_shape": list(action_spec.shape),
         "action_low": float(action_spec.space.low.min()),
         "action_high": float(action_spec.space.high.max()),
@@ -239,9 +248,10 @@ def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
         "actor_head": cfg.agent.actor.head,
         "critic_state_cells": list(cfg.agent.critic.state_cells),
         "critic_action_cells": int(cfg.agent.critic.action_cells),
-        "obs_loc": [float(v) for v in cfg.env.obs_loc],
-        "obs_scale": [float(v) for v in cfg.env.obs_scale],
+        "obs_loc": obs_loc,
+        "obs_scale": obs_scale,
         "exploration_kind": cfg.exploration.kind,
+        **io.signature(),
     }
 
 
@@ -325,7 +335,8 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
 def _validation(actor, cfg: TrainConfig, action_spec) -> dict[str, float]:
     """The fixed validation scenario: a step on the stage's plant, with the current actor."""
     t = cfg.train
-    module = exported_module(actor, cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
+    io = stage_policy_io(cfg)
+    module = exported_module(actor, *io.norm(cfg.env.obs_loc, cfg.env.obs_scale), action_spec, cfg.agent.dt, io)
     plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt)
     res = simulate(plant, PolicyController(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
                    h=cfg.sim.dt, duration=t.validation_duration, seed=0, y0=t.validation_y0, step_response=True)
@@ -433,6 +444,7 @@ def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: Trai
         **agent.state_dict(), "replay": dump_replay(rb),
         "rng": {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
         "counters": state.state_dict(), "signature": signature, "config": config_dict or {},
+        "policy_io": env.base_env.io.as_dict(),  # the PI's gains too (stage by stage), for agents.rebuild
         "stage": {"name": stage.name, "grade": stage.grade.name, "episodes": stage.episodes},
     })
 
