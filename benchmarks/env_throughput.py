@@ -20,7 +20,12 @@ with uniform random actions in [-1, 1] (the valve slips at most agent steps):
   the env's time over this kernel's;
 - ``kernel+obs``: the same kernel plus what the env computes on top of the plant, the error
   integral every simulator step and the hybrid reward with its range check every agent step
-  (for information: how much of the env/kernel ratio is observation work rather than TorchRL).
+  (for information: how much of the env/kernel ratio is observation work rather than TorchRL);
+- at B = 1024 only, ``env.step`` again for every other observation kind (``obs=prev_command``,
+  ``valve_position``, ``history`` at its default k = 4) and action map (``action=incremental``,
+  ``residual_pi``), the heaviest pair together (``history+residual_pi``), and with the wear
+  costs on (``wear``: all three weights set, so the engine records the step's trace), each against
+  the same kernel in the same interleaved repeats (issue 15: within 1.5x the kernel).
 
 Run: ``.venv/bin/python benchmarks/env_throughput.py`` (or ``make bench``); writes
 ``benchmarks/results/env_throughput.json``.
@@ -38,7 +43,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import interleaved_times, setup, verdict, write_results  # noqa: E402
 
+from valve_torchrl.config import ActionConfig, ObsConfig, PlantConfig, RewardConfig  # noqa: E402
 from valve_torchrl.controllers.base import HeldCommand  # noqa: E402
+from valve_torchrl.controllers.policy_io import policy_io  # noqa: E402
 from valve_torchrl.envs import ValveEnv, action_to_command  # noqa: E402
 from valve_torchrl.plant.loop import LoopEngine, Plant  # noqa: E402
 from valve_torchrl.plant.signals import random_levels  # noqa: E402
@@ -140,8 +147,29 @@ def check_kernel_against_engine() -> float:
 
 
 # ----------------------------------------------------------------------------- runners
-def make_env_step(B: int, n: int):
-    env = ValveEnv(batch_size=[B], sim_dt=H, agent_dt=AGENT_DT, seed=0)
+def _io(obs: str = "paper", action: str = "absolute"):
+    """The observation kind and action map of the YAML defaults (history k = 4; delta_max 10 %,
+    SIMC tau_c 20 s)."""
+    return policy_io(ObsConfig(name=obs, kind=obs, k=4 if obs == "history" else None),
+                     ActionConfig(name=action, kind=action, delta_max=None if action == "absolute" else 10.0,
+                                  tau_c=20.0 if action == "residual_pi" else None),
+                     PlantConfig(k=K, T=T, L=L))
+
+
+#: The env.step variants timed at the target batch beside the default: name -> (PolicyIO, reward).
+KINDS = {
+    "obs=prev_command": (_io("prev_command"), None),
+    "obs=valve_position": (_io("valve_position"), None),
+    "obs=history": (_io("history"), None),
+    "action=incremental": (_io(action="incremental"), None),
+    "action=residual_pi": (_io(action="residual_pi"), None),
+    "history+residual_pi": (_io("history", "residual_pi"), None),
+    "wear": (_io(), RewardConfig(travel_weight=0.01, reversal_weight=0.1, command_weight=0.01)),
+}
+
+
+def make_env_step(B: int, n: int, io=None, reward_cfg=None):
+    env = ValveEnv(batch_size=[B], sim_dt=H, agent_dt=AGENT_DT, seed=0, io=io, reward_cfg=reward_cfg)
     actions = draw_actions(n, B)
 
     def run():
@@ -222,12 +250,19 @@ def main() -> None:
         row = {}
         makers = {"env.step": make_env_step, "env.rollout": make_env_rollout, "engine": make_engine,
                   "kernel": make_kernel, "kernel+obs": make_kernel_obs}
-        timings = interleaved_times({name: make(B, n) for name, make in makers.items()}, REPEATS)
+        runs = {name: make(B, n) for name, make in makers.items()}
+        if B == BATCHES[-1]:
+            runs.update({f"env.step[{kind}]": make_env_step(B, n, io, rc) for kind, (io, rc) in KINDS.items()})
+        timings = interleaved_times(runs, REPEATS)
         for name, t in timings.items():
             per_step = t["median_s"] / n  # seconds per batched agent step
             row[name] = {"agent_steps": n, "timing": t, "batched_step_us": 1e6 * per_step,
                          "agent_steps_per_s": B / per_step}
             print(f"{B:>5} {name:>12} {B / per_step:>14.4g} {1e6 * per_step:>14.1f}")
+        for name in row:
+            if name.startswith("env.step["):
+                row[name]["ratio_to_kernel"] = row[name]["batched_step_us"] / row["kernel"]["batched_step_us"]
+                row[name]["ratio_to_default_step"] = row[name]["batched_step_us"] / row["env.step"]["batched_step_us"]
         for name in ("env.step", "env.rollout"):
             row[name]["ratio_to_engine"] = row[name]["batched_step_us"] / row["engine"]["batched_step_us"]
             row[name]["ratio_to_kernel"] = row[name]["batched_step_us"] / row["kernel"]["batched_step_us"]
@@ -253,6 +288,17 @@ def main() -> None:
         print(f"  {name:>11}: {sps:.3g} agent steps/s (target >= {TARGET_STEPS_S:.0e}: "
               f"{verdict(sps, TARGET_STEPS_S, True)}); {ratio:.2f}x the raw kernel "
               f"(target <= {TARGET_OVERHEAD}x: {verdict(ratio, TARGET_OVERHEAD, False)})")
+    kinds = {}
+    print(f"\nObservation kinds and action maps at B = {BATCHES[-1]} (issue 15: env.step <= {TARGET_OVERHEAD}x "
+          f"the raw kernel), beside the default env.step ({big['env.step']['ratio_to_kernel']:.2f}x):")
+    for name, r in big.items():
+        if name.startswith("env.step["):
+            kinds[name] = {"ratio_to_kernel": r["ratio_to_kernel"], "ratio_to_default_step": r["ratio_to_default_step"],
+                           "meets_overhead": r["ratio_to_kernel"] <= TARGET_OVERHEAD}
+            print(f"  {name:>30}: {r['batched_step_us']:7.1f} us a batched step, {r['ratio_to_kernel']:.2f}x the "
+                  f"kernel ({verdict(r['ratio_to_kernel'], TARGET_OVERHEAD, False)}), "
+                  f"{r['ratio_to_default_step']:.2f}x the default env.step")
+    targets["kinds"] = kinds
     print(f"  raw kernel: {big['kernel']['agent_steps_per_s']:.3g} agent steps/s "
           f"(with the observation and reward: {big['kernel+obs']['agent_steps_per_s']:.3g}); "
           f"engine: {big['engine']['agent_steps_per_s']:.3g}; "
