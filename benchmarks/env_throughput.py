@@ -28,11 +28,14 @@ with uniform random actions in [-1, 1] (the valve slips at most agent steps):
   the same kernel in the same interleaved repeats (issue 15: within 1.5x the kernel).
 
 Run: ``.venv/bin/python benchmarks/env_throughput.py`` (or ``make bench``); writes
-``benchmarks/results/env_throughput.json``.
+``benchmarks/results/env_throughput.json``. ``--threads 1`` times at one torch thread (as training
+runs): on a loaded machine the engine's per-period matrix product spin-waits at two threads (we
+saw it 8x slower at a load average of 9 on 2 cores), which says nothing of the env.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import sys
@@ -235,7 +238,13 @@ def make_kernel_obs(B: int, n: int):
 
 
 def main() -> None:
-    setup()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: the 2 of SPEC's machine)")
+    args = parser.parse_args()
+    if args.threads is None:
+        setup()
+    else:
+        setup(args.threads)
     err = check_kernel_against_engine()
     print(f"raw kernel vs LoopEngine, 40 agent steps at B = 8: max relative flow difference {err:.2e}")
     if err > 1e-9:
@@ -306,7 +315,7 @@ def main() -> None:
     path = write_results("env_throughput", {
         "settings": {"sim_dt": H, "agent_dt": AGENT_DT, "plant_steps_per_agent_step": SUB,
                      "plant": {"k": K, "T": T, "L": L, "fS": FS, "fD": FD}, "batches": list(BATCHES),
-                     "repeats": REPEATS, "actions": "uniform in [-1, 1]"},
+                     "repeats": REPEATS, "actions": "uniform in [-1, 1]", "torch_threads": torch.get_num_threads()},
         "kernel_check_max_rel_diff": err,
         "results": rows,
         "targets": targets,

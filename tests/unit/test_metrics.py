@@ -93,3 +93,26 @@ def test_wear_counter_per_step_by_hand():
     wear.reset(f64(9.0, 9.0), f64(9.0, 9.0), mask=torch.tensor([False, True]))
     travel, rev, tv = wear.update(f64([0.0], [8.0]), f64([0.0], [8.0]))
     assert travel.tolist() == [1.0, 1.0] and rev.tolist() == [1.0, 0.0] and tv.tolist() == [1.0, 1.0]
+
+
+def test_wear_counter_one_step_at_a_time_is_compute_metrics():
+    """The one-column form (the env's step without input noise) against compute_metrics over a
+    random trace with held stretches (dx = 0) between moves of either sign."""
+    g = torch.Generator().manual_seed(5)
+    B, N = 4, 400
+    moves = torch.randint(-3, 4, (B, N), generator=g).double() * (torch.rand(B, N, generator=g) < 0.3)
+    x = 50.0 + moves.cumsum(1)
+    u = x + torch.randn(B, N, generator=g, dtype=torch.float64)
+    x0, u0 = torch.full((B,), 50.0, dtype=torch.float64), torch.full((B,), 50.5, dtype=torch.float64)
+    whole = compute_metrics(H, torch.zeros_like(x), torch.zeros_like(x), u, x, x0, u0)
+    wear = WearCounter(x0, u0)
+    steps = [wear.update(u[:, i:i + 1], x[:, i:i + 1]) for i in range(N)]
+    travel, rev, tv = (torch.stack(parts, 1).sum(1) for parts in zip(*steps, strict=True))
+    torch.testing.assert_close(travel, whole["valve_travel"].double(), rtol=1e-12, atol=0)
+    torch.testing.assert_close(rev, whole["valve_reversals"].double(), rtol=0, atol=0)
+    torch.testing.assert_close(tv, whole["control_tv"].double(), rtol=1e-12, atol=0)
+    assert bool((whole["valve_reversals"] > 20).all())  # the trace does reverse, often
+    # Hand case: dx = +2, 0, -3, 0, +2 from x0 = 5: two reversals, the held steps skipped
+    wear = WearCounter(f64(5.0), f64(5.0))
+    got = [wear.update(f64([[v]]).reshape(1, 1), f64([[v]]).reshape(1, 1))[1].item() for v in (7, 7, 4, 4, 6)]
+    assert got == [0.0, 0.0, 1.0, 0.0, 1.0]

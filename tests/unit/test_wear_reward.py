@@ -28,11 +28,11 @@ def _episode(reward_cfg, seed=3, B=3, N=150, noise=True):
     records, run = [], env.engine.run
 
     def recording_run(*args, **kwargs):
-        rec = run(*args, **kwargs)
+        rec = run(*args, **{**kwargs, "record": True})  # the whole trace, whatever the env needs
         records.append(rec)
         return rec
 
-    env.engine.run = recording_run  # the test's window on the trace; the env asks for records itself
+    env.engine.run = recording_run  # the test's window on the trace (the env records only with noise)
     td = env.reset()
     x0, u0 = env.engine.x.clone(), env.engine.u.clone()
     g = torch.Generator().manual_seed(seed)
@@ -47,7 +47,8 @@ def _episode(reward_cfg, seed=3, B=3, N=150, noise=True):
 
 @pytest.mark.parametrize("noise", [True, False])
 def test_wear_summed_over_an_episode_is_compute_metrics_of_its_trace(noise):
-    """With plant-input noise the valve also moves, and reverses, between sample instants."""
+    """With plant-input noise the valve also moves, and reverses, between sample instants (the env
+    counts the step's trace); without, it moves only at them (the env counts the instant's values)."""
     env, records, x0, u0, out = _episode(RewardConfig(**WEIGHTS), noise=noise)
     x = torch.cat([r.x for r in records], 1)
     u = torch.cat([r.u for r in records], 1)

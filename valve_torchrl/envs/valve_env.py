@@ -277,7 +277,9 @@ class ValveEnv(EnvBase):
         if d_ref is not None:
             r_seen = r_seen + d_ref
         try:
-            rec = self.engine.run(r_seen, d_in, d_out, record=self._wear is not None)
+            # The wear needs the step's trace only where the valve can move between sample
+            # instants: with a plant-input disturbance (see _wear_costs)
+            rec = self.engine.run(r_seen, d_in, d_out, record=self._wear is not None and d_in is not None)
         except FloatingPointError:
             bad = torch.isnan(action).nonzero().flatten().tolist()
             if not bad:
@@ -301,6 +303,15 @@ class ValveEnv(EnvBase):
 
     def _wear_costs(self, rec) -> dict[str, torch.Tensor]:
         """The step's wear (``WEAR_KEYS``, float32 ``(B, 1)``) and its ``cost`` (float64 ``(B,)``)."""
-        wear = self._wear.update(rec.u, rec.x)  # travel %, reversals, |du| %, each (B,)
+        if rec is None:
+            # No plant-input disturbance: the held command cannot move the valve after the sample
+            # instant (|u - x| <= fS once it has stuck or slipped; plant.loop's hold), so the
+            # step's u and x are their values now at every simulator step, and one column counts
+            # the same travel, reversals and |du| as the whole trace (the rest adds zeros, which
+            # WearCounter skips), at a fraction of the cost of recording it.
+            u_seg, x_seg = self.engine.u[:, None], self.engine.x[:, None]
+        else:
+            u_seg, x_seg = rec.u, rec.x
+        wear = self._wear.update(u_seg, x_seg)  # travel %, reversals, |du| %, each (B,)
         cost = sum(w * v for w, v in zip(self._wear_weights, wear, strict=True) if w)
         return {"cost": cost, **{key: v[:, None].to(torch.float32) for key, v in zip(WEAR_KEYS, wear, strict=True)}}

@@ -76,12 +76,25 @@ class WearCounter:
             each ``(B,)``.
         """
         u, x = u.to(torch.float64), x.to(torch.float64)
+        if u.shape[1] == 1:  # one step (the env's agent step without input noise): half the ops
+            return self._update_one(u[:, 0], x[:, 0])
         dx = torch.diff(x, dim=1, prepend=self.x_prev[:, None])
         travel = dx.abs().sum(1)
         tv = torch.diff(u, dim=1, prepend=self.u_prev[:, None]).abs().sum(1)
         reversals = self._reversals(torch.sign(dx))
         self.x_prev, self.u_prev = x[:, -1].clone(), u[:, -1].clone()
         return travel, reversals, tv
+
+    def _update_one(self, u: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`update` for one step, ``(B,)``: the same differences; a reversal is a nonzero
+        ``dx`` of the sign opposite to the last nonzero one (``sign * last_sign < 0``)."""
+        dx = x - self.x_prev
+        sign = torch.sign(dx)
+        reversals = (sign * self.last_sign < 0).to(torch.float64)
+        tv = (u - self.u_prev).abs()
+        self.last_sign = torch.where(sign != 0, sign, self.last_sign)
+        self.x_prev, self.u_prev = x.clone(), u.clone()
+        return dx.abs(), reversals, tv
 
     def _reversals(self, sign: torch.Tensor) -> torch.Tensor:
         """Sign changes between consecutive nonzero entries, carrying the last sign across segments."""
