@@ -31,10 +31,19 @@ The training env (``envs.ValveEnv``) and ``controllers.policy.PolicyController``
 :class:`ActionMap` of the kind; ``policy.pt`` declares the kind, ``delta_max`` and the PI's gains
 (``controllers.policy_io.PolicyIO``).
 
-**With another command map of the actor** (issue 14's unbounded actor under ``reading=``): such a
-reading changes what ``absolute``'s ``p(a)`` is (its ``gain`` and ``shift``); ``incremental`` and
-``residual_pi`` scale the actor's output by ``delta_max`` whatever its head, and clip the command
-to the travel, so they compose with it unchanged.
+**With issue 14's readings** (``reading=``: ``agent.actor.head=linear``, ``env.command_map``), the
+decision for the merge of the two:
+
+- ``absolute``'s ``p(a)`` *is* the reading's command map: ``affine``, ``50 (clip(a, -1, 1) + 1)``
+  (this class's ``gain``, ``shift``); ``identity`` (the author's model), ``p = a``, the action
+  being the command in % (and its action spec). ``ActionMap.pct`` is the one seam: for
+  ``absolute`` it should call ``env.command_map``'s map.
+- ``incremental`` and ``residual_pi`` keep the affine map's action space, ``[-1, 1]``, clipped,
+  whatever the actor head (a linear head's output is clipped as the affine map clips it), and
+  ``p = delta_max a``; their command is clipped to the travel, so the valve reading
+  (``valve.clip``) does not change them. With ``env.command_map=identity`` they are refused (a
+  ``ConfigError`` naming ``action`` and ``env.command_map``): that map makes the action an
+  absolute command, which is ``action=absolute``.
 """
 
 from __future__ import annotations
