@@ -132,6 +132,11 @@ def test_an_unknown_or_misplaced_obs_or_action_key_is_refused_and_nothing_writte
     (["action=incremental", "action.delta_max=0"], r"action.delta_max must be > 0"),
     (["action=residual_pi", "action.tau_c=-5"], r"action.tau_c must be > 0 s"),
     (["curriculum=graded", "action=residual_pi", "action.tau_c=null", "plant.L=0"], r"action.tau_c must be > 0 s"),
+    # issue 14's identity command map makes the action the command: only action=absolute takes it
+    (["action=incremental", "env.command_map=identity"],
+     r"action=incremental .*needs env\.command_map=affine; env\.command_map=identity"),
+    (["reading=author_code", "action=residual_pi"],
+     r"action=residual_pi .*needs env\.command_map=affine; env\.command_map=identity"),
 ])
 def test_a_bad_obs_or_action_value_is_refused_naming_the_key_and_nothing_written(override, message, app_cfg,
                                                                                  tmp_path):

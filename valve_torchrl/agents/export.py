@@ -2,39 +2,70 @@
 
 The module maps a ``(..., 3)`` float tensor ``(y, e, int e)`` in physical units to the valve
 command in % ``(..., 1)``, with the observation normalisation and the action scaling inside, so a
-user needs nothing of this package to run it. It stores the agent's sample time as ``agent_dt``.
+user needs nothing of this package to run it. It stores the agent's sample time as ``agent_dt``
+and declares what it was trained with, as module attributes the evaluation reads
+(``controllers.policy``):
 
-With another ``obs=`` or ``action=`` it declares them as attributes (``controllers.policy_io``):
-its input is ``(..., width)``, the entries ``obs_keys`` in order, and its output ``p = gain (a +
-shift)`` % is the action map's first part (``controllers.actions``): the command itself for
-``action=absolute``, the command's increment (``incremental``) or the residual added to the
-declared PI (``residual_pi``) otherwise.
+- ``head``: ``tanh`` (the output tanh scaled to the action bounds) or ``linear`` (no output
+  nonlinearity; the action is clipped to the bounds, as the env clips it, a no-op when unbounded);
+- ``command_map``: ``affine`` (``u = 50 (a + 1)``) or ``identity`` (``u = a``, the action in %);
+- ``obs_norm``: whether ``loc``/``scale`` normalise the observation (false: they are 0 and 1);
+- ``error_integral``: ``continuous`` or ``euler``, the ``int e`` the policy must be fed.
+
+Files written before these attributes existed are the paper's reading: ``tanh``, ``affine``,
+normalised, ``continuous`` (``controllers.policy.declared``).
+
+With another ``obs=`` or ``action=`` it also declares them (``controllers.policy_io``: ``obs_kind``,
+``obs_keys``, ``obs_k``, ``action_*``): its input is ``(..., width)``, the entries ``obs_keys`` in
+order, and its output ``p = gain (a + shift)`` % is the action map's first part
+(``controllers.actions``): for ``action=absolute`` the command itself, through the command map
+(``affine``: ``gain, shift = 50, 1``; ``identity``: ``1, 0``); the command's increment
+(``incremental``) or the residual added to the declared PI (``residual_pi``) otherwise, with
+``gain, shift = delta_max, 0`` on the affine map's action in [-1, 1]. Files without these
+attributes are the paper's ``(y, e, int e)`` absolute policy.
 """
 
 from __future__ import annotations
 
 import copy
-import io
 import warnings
+from io import BytesIO
 from pathlib import Path
 
 import torch
 from torch import nn
 
 from valve_torchrl.controllers.policy_io import PolicyIO
+from valve_torchrl.envs.commands import check_action_map
 from valve_torchrl.io import atomic_write_bytes
 
-__all__ = ["ExportedPolicy", "export_policy", "exported_module"]
+__all__ = ["ExportedPolicy", "export_face", "export_policy", "exported_module"]
+
+#: What a checkpoint signature written before the author-code reading implied.
+_FACE_DEFAULTS = {"actor_head": "tanh", "command_map": "affine", "obs_norm": True, "error_integral": "continuous"}
+
+
+def export_face(signature: dict, io: PolicyIO | None = None) -> dict:
+    """The export face's keywords (``loc``, ``scale``, ``bounds``, the declarations and ``io``) from a
+    training signature (``training.stage.network_signature``) and the run's ``PolicyIO`` (default:
+    the paper's), for :func:`exported_module`."""
+    sig = {**_FACE_DEFAULTS, **signature}
+    return {"loc": sig["obs_loc"], "scale": sig["obs_scale"], "bounds": (float(sig["action_low"]), float(sig["action_high"])),
+            "head": sig["actor_head"], "command_map": sig["command_map"], "obs_norm": bool(sig["obs_norm"]),
+            "error_integral": sig["error_integral"], "io": io or PolicyIO()}
 
 
 class ExportedPolicy(nn.Module):
-    """``p = gain (a + shift)``, ``a = low + (high - low) (tanh(mlp((obs - loc) / scale)) + 1) / 2``.
+    """``p = gain (a + shift)``, ``a = head(mlp((obs - loc) / scale))`` (module docstring); the
+    paper's reading is ``u = 50 (a + 1)``, ``a = low + (high - low) (tanh(mlp((obs - loc) / scale)) + 1) / 2``.
 
-    ``gain, shift = 50, 1`` for ``action=absolute`` (``u = 50 (a + 1)``, SPEC), ``delta_max, 0``
-    for the other kinds; ``io``'s attributes are set on the module (TorchScript keeps them).
+    ``gain, shift`` follow the action kind and the command map (module docstring); ``io``'s
+    attributes are set on the module (TorchScript keeps them).
     """
 
-    def __init__(self, mlp: nn.Sequential, loc, scale, low, high, agent_dt: float, io: PolicyIO | None = None):
+    def __init__(self, mlp: nn.Sequential, loc, scale, low, high, agent_dt: float, head: str = "tanh",
+                 command_map: str = "affine", obs_norm: bool = True, error_integral: str = "continuous",
+                 io: PolicyIO | None = None):
         super().__init__()
         io = io or PolicyIO()
         self.mlp = mlp
@@ -43,38 +74,57 @@ class ExportedPolicy(nn.Module):
         self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32).reshape(-1).clone())
         self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32).reshape(-1).clone())
         self.agent_dt = float(agent_dt)  # s; TorchScript keeps it as a module attribute
-        amap = io.action_map()
-        self.u_gain, self.u_shift = float(amap.gain), float(amap.shift)  # % per action unit, action units
+        self.head = str(head)
+        self.command_map = str(command_map)
+        self.obs_norm = bool(obs_norm)
+        self.error_integral = str(error_integral)
+        check_action_map(io.action_kind, self.command_map)
+        if io.action_kind == "absolute":  # the command map: u = 50 (a + 1), or u = a
+            self.u_gain, self.u_shift = (50.0, 1.0) if self.command_map == "affine" else (1.0, 0.0)
+        else:  # % per action unit, action units
+            amap = io.action_map()
+            self.u_gain, self.u_shift = float(amap.gain), float(amap.shift)
         for name, value in io.attributes().items():
             setattr(self, name, value)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        a = torch.tanh(self.mlp((obs - self.loc) / self.scale))
-        a = self.low + (self.high - self.low) * (a + 1.0) / 2.0
+        a = self.mlp((obs - self.loc) / self.scale)
+        if self.head == "tanh":
+            a = torch.tanh(a)
+            a = self.low + (self.high - self.low) * (a + 1.0) / 2.0
+        else:
+            a = torch.clamp(a, self.low, self.high)  # the env's clip to a bounded spec
         return self.u_gain * (a + self.u_shift)
 
 
-def exported_module(actor, loc, scale, action_spec, agent_dt: float, io: PolicyIO | None = None) -> ExportedPolicy:
+def exported_module(actor, loc, scale, action_spec, agent_dt: float, io: PolicyIO | None = None, *,
+                    head: str = "tanh", command_map: str = "affine", obs_norm: bool = True,
+                    error_integral: str = "continuous", bounds: tuple[float, float] | None = None) -> ExportedPolicy:
     """A detached copy of the actor's MLP behind the export face (a plain, scriptable module).
 
-    ``loc`` and ``scale`` are the observation's full normalisation (``PolicyIO.norm``); ``io``
-    (default: the paper's) is declared on the module.
+    ``loc`` and ``scale`` are the observation's full normalisation (``PolicyIO.norm``, or the
+    identity); ``io`` (default: the paper's) is declared on the module. ``bounds`` are the action
+    bounds to clamp or scale to (``envs.commands.CommandMap.export_bounds``; ``-inf, inf`` for an
+    unbounded spec); None reads them from the bounded ``action_spec``.
     """
-    mlp = actor[0].module  # TensorDictModule(MLP) before the TanhModule
+    mlp = actor[0].module  # TensorDictModule(MLP) before the output head
     plain = nn.Sequential(*(copy.deepcopy(layer) for layer in mlp)).cpu().eval()
     for p in plain.parameters():
         p.requires_grad_(False)
-    return ExportedPolicy(plain, loc, scale, action_spec.space.low, action_spec.space.high, agent_dt, io)
+    low, high = (action_spec.space.low, action_spec.space.high) if bounds is None else bounds
+    return ExportedPolicy(plain, loc, scale, low, high, agent_dt, head=head, command_map=command_map,
+                          obs_norm=obs_norm, error_integral=error_integral, io=io)
 
 
-def export_policy(actor, loc, scale, action_spec, agent_dt: float, path: str | Path,
-                  policy_io: PolicyIO | None = None) -> Path:
-    """Script the actor and write ``policy.pt`` atomically, declaring ``policy_io`` (default: the paper's)."""
+def export_policy(actor, loc, scale, action_spec, agent_dt: float, path: str | Path, io: PolicyIO | None = None,
+                  **declared) -> Path:
+    """Script the actor and write ``policy.pt`` atomically, declaring ``io`` (default: the paper's) and
+    ``declared`` (see :func:`exported_module`)."""
     with warnings.catch_warnings():
         # torch 2.13 deprecates TorchScript for torch.export; SPEC's policy.pt is TorchScript.
         warnings.filterwarnings("ignore", message=".*torch.jit.*deprecated", category=DeprecationWarning)
-        scripted = torch.jit.script(exported_module(actor, loc, scale, action_spec, agent_dt, policy_io))
-        buf = io.BytesIO()
+        scripted = torch.jit.script(exported_module(actor, loc, scale, action_spec, agent_dt, io, **declared))
+        buf = BytesIO()
         torch.jit.save(scripted, buf)
     atomic_write_bytes(path, buf.getvalue())
     return Path(path)

@@ -31,19 +31,19 @@ The training env (``envs.ValveEnv``) and ``controllers.policy.PolicyController``
 :class:`ActionMap` of the kind; ``policy.pt`` declares the kind, ``delta_max`` and the PI's gains
 (``controllers.policy_io.PolicyIO``).
 
-**With issue 14's readings** (``reading=``: ``agent.actor.head=linear``, ``env.command_map``), the
-decision for the merge of the two:
+**With issue 14's readings** (``reading=``: ``agent.actor.head=linear``, ``env.command_map``):
 
-- ``absolute``'s ``p(a)`` *is* the reading's command map: ``affine``, ``50 (clip(a, -1, 1) + 1)``
-  (this class's ``gain``, ``shift``); ``identity`` (the author's model), ``p = a``, the action
-  being the command in % (and its action spec). ``ActionMap.pct`` is the one seam: for
-  ``absolute`` it should call ``env.command_map``'s map.
-- ``incremental`` and ``residual_pi`` keep the affine map's action space, ``[-1, 1]``, clipped,
-  whatever the actor head (a linear head's output is clipped as the affine map clips it), and
-  ``p = delta_max a``; their command is clipped to the travel, so the valve reading
+- ``absolute``'s ``p(a)`` *is* the reading's command map (``envs.commands``): ``affine``,
+  ``50 (clip(a, -1, 1) + 1)`` (this class's ``gain``, ``shift``); ``identity`` (the author's
+  model), ``p = a``, the action being the command in % (and its action spec). ``ActionMap.pct``
+  is the one seam: the env binds its ``CommandMap`` to it (``bind_command_map``; without one it
+  is the affine map), and ``policy.pt`` computes the same map inside.
+- ``incremental`` and ``residual_pi`` keep the affine map's action space, ``[-1, 1]``, clipped
+  in ``pct``, whatever the actor head (a linear head's output is clipped as the affine map clips
+  it), and ``p = delta_max a``; their command is clipped to the travel, so the valve reading
   (``valve.clip``) does not change them. With ``env.command_map=identity`` they are refused (a
-  ``ConfigError`` naming ``action`` and ``env.command_map``): that map makes the action an
-  absolute command, which is ``action=absolute``.
+  ``ConfigError`` naming ``action`` and ``env.command_map``, ``envs.commands.check_action_map``):
+  that map makes the action an absolute command, which is ``action=absolute``.
 """
 
 from __future__ import annotations
@@ -83,9 +83,22 @@ class ActionMap:
     def __init__(self, delta_max: float | None = None, Kp: float | None = None, Ki: float | None = None):
         self.delta_max, self.Kp, self.Ki = delta_max, Kp, Ki
 
+    command_map = None  # absolute: the env's ``env.command_map`` (``bind_command_map``); None: affine
+
+    def bind_command_map(self, command_map) -> None:
+        """Make ``pct`` of ``absolute`` the env's command map (a callable ``(B,)`` action -> command %).
+
+        The other kinds keep their own ``pct`` (``envs.commands.check_action_map`` refuses them
+        with any map but ``affine``)."""
+        if self.kind == "absolute":
+            self.command_map = command_map
+
     def pct(self, a: torch.Tensor) -> torch.Tensor:
-        """The policy's output in %, ``p = gain (a + shift)``, from the actor's action ``a``."""
-        return self.gain * (a + self.shift)
+        """The policy's output in % (float64), ``p = gain (clip(a, -1, 1) + shift)``, from the actor's
+        action ``a``; for ``absolute`` with a bound command map, that map's command."""
+        if self.command_map is not None:
+            return self.command_map(a)
+        return self.gain * (a.to(torch.float64).clamp(-1.0, 1.0) + self.shift)
 
     def reset(self, u_rest: torch.Tensor, mask: torch.Tensor | None = None) -> None:
         """The memory of (the ``mask``ed) envs at rest at command ``u_rest`` (%, ``(B,)``)."""

@@ -8,6 +8,9 @@
   Those are ``env.obs_loc``/``env.obs_scale``; the ``obs=`` kind's further entries extend them
   (``controllers.observation``: a past flow as the flow, a command or a valve position, in the
   travel [0, 100] %, with loc 50 and scale 50).
+  ``env.obs_norm=false`` leaves it out: the author's networks take raw observations
+  (``imageInputLayer(..., 'Normalization', 'none')``); ``observation_affine`` is then the identity
+  (of the kind's width).
 - ``StepCounter`` for the 150-step horizon (the env truncates at the same horizon).
 - ``InitTracker`` (the OU noise resets with each episode), ``RewardSum`` (the episode return, of
   the unscaled reward, as the paper plots it).
@@ -33,7 +36,21 @@ from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.plant.signals import Disturbances
 
-__all__ = ["make_env", "observation_norm"]
+__all__ = ["make_env", "observation_affine", "observation_norm"]
+
+
+def observation_affine(env_cfg: EnvConfig, io: PolicyIO | None = None) -> tuple[list[float], list[float]]:
+    """The ``(loc, scale)`` the networks see the observation through: the norm's, or the identity.
+
+    The norm's is ``env.obs_loc``/``env.obs_scale`` extended to the ``obs=`` kind's entries
+    (``PolicyIO.norm``; ``io`` defaults to the paper's). What ``policy.pt`` and the checkpoint's
+    signature store, and what the training loop reads the normalised error back with.
+    """
+    io = io or PolicyIO()
+    loc, scale = io.norm(env_cfg.obs_loc, env_cfg.obs_scale)  # also checks the 3 base values
+    if env_cfg.obs_norm:
+        return loc, scale
+    return [0.0] * len(loc), [1.0] * len(scale)
 
 
 def observation_norm(loc, scale) -> ObservationNorm:
@@ -61,11 +78,15 @@ def make_env(
     disturbances: Disturbances | None = None,
     seed: int | None = None,
     io: PolicyIO | None = None,
+    valve_clip: bool = True,
+    valve_boundary: str = "stick",
 ) -> TransformedEnv:
     """The transformed training env; ``L``, ``f_s``, ``f_d`` may be per env (``num_envs`` values).
 
-    ``io`` is the observation kind and action map (``controllers.policy_io.policy_io``); the
-    default is the paper's.
+    ``env_cfg`` also chooses the reading's switches of the env: ``reset``, ``command_map``,
+    ``error_integral`` and ``obs_norm``; ``valve_clip`` and ``valve_boundary`` are ``valve.clip``
+    and ``valve.boundary``. ``io`` is the observation kind and action map
+    (``controllers.policy_io.policy_io``); the default is the paper's.
     """
     io = io or PolicyIO()
     base = ValveEnv(
@@ -74,10 +95,12 @@ def make_env(
         sim_dt=sim_dt, agent_dt=agent_dt, episode_steps=env_cfg.episode_steps,
         reward_cfg=reward_cfg, disturbances=disturbances,
         reference_base=env_cfg.reference_base, reference_high=env_cfg.reference_high,
-        device=env_cfg.device, seed=seed, io=io,
+        device=env_cfg.device, seed=seed, io=io, reset=env_cfg.reset, command_map=env_cfg.command_map,
+        valve_clip=valve_clip, valve_boundary=valve_boundary, error_integral=env_cfg.error_integral,
     )
+    norm = [observation_norm(*io.norm(env_cfg.obs_loc, env_cfg.obs_scale))] if env_cfg.obs_norm else []
     transforms = [
-        observation_norm(*io.norm(env_cfg.obs_loc, env_cfg.obs_scale)),
+        *norm,
         StepCounter(max_steps=env_cfg.episode_steps),
         InitTracker(),
         RewardSum(),
