@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from valve_torchrl.plant.metrics import MetricsAccumulator, compute_metrics
+from valve_torchrl.plant.metrics import MetricsAccumulator, WearCounter, compute_metrics
 
 H = 0.5
 
@@ -76,3 +76,43 @@ def test_segments_give_the_same_metrics(cut):
     parts = acc.result()
     for k, v in whole.items():
         np.testing.assert_allclose(parts[k].numpy().astype(float), v.numpy().astype(float), rtol=1e-12, err_msg=k)
+
+
+def test_wear_counter_per_step_by_hand():
+    """The env's per-step form: the hand example of test_valve_wear_by_hand cut into steps of 2,
+    each step's own counts, summing to the whole; reversals carried across the cuts."""
+    x = f64([5.0, 7.0, 7.0, 4.0, 4.0, 6.0])
+    u = f64([6.0, 8.0, 8.0, 3.0, 3.0, 6.0])
+    wear = WearCounter(f64(5.0), f64(5.0))
+    steps = [tuple(v.item() for v in wear.update(u[:, i:i + 2], x[:, i:i + 2])) for i in (0, 2, 4)]
+    # (travel, reversals, |du|): dx = (0, 2), (0, -3), (0, 2); du = (1, 2), (0, -5), (0, 3)
+    assert steps == [(2.0, 0.0, 3.0), (3.0, 1.0, 5.0), (2.0, 1.0, 3.0)]
+    # A masked reset starts the masked runs afresh from rest (no carried sign, new rest state)
+    wear = WearCounter(f64(0.0, 0.0), f64(0.0, 0.0))
+    wear.update(f64([1.0], [1.0]), f64([1.0], [1.0]))
+    wear.reset(f64(9.0, 9.0), f64(9.0, 9.0), mask=torch.tensor([False, True]))
+    travel, rev, tv = wear.update(f64([0.0], [8.0]), f64([0.0], [8.0]))
+    assert travel.tolist() == [1.0, 1.0] and rev.tolist() == [1.0, 0.0] and tv.tolist() == [1.0, 1.0]
+
+
+def test_wear_counter_one_step_at_a_time_is_compute_metrics():
+    """The one-column form (the env's step without input noise) against compute_metrics over a
+    random trace with held stretches (dx = 0) between moves of either sign."""
+    g = torch.Generator().manual_seed(5)
+    B, N = 4, 400
+    moves = torch.randint(-3, 4, (B, N), generator=g).double() * (torch.rand(B, N, generator=g) < 0.3)
+    x = 50.0 + moves.cumsum(1)
+    u = x + torch.randn(B, N, generator=g, dtype=torch.float64)
+    x0, u0 = torch.full((B,), 50.0, dtype=torch.float64), torch.full((B,), 50.5, dtype=torch.float64)
+    whole = compute_metrics(H, torch.zeros_like(x), torch.zeros_like(x), u, x, x0, u0)
+    wear = WearCounter(x0, u0)
+    steps = [wear.update(u[:, i:i + 1], x[:, i:i + 1]) for i in range(N)]
+    travel, rev, tv = (torch.stack(parts, 1).sum(1) for parts in zip(*steps, strict=True))
+    torch.testing.assert_close(travel, whole["valve_travel"].double(), rtol=1e-12, atol=0)
+    torch.testing.assert_close(rev, whole["valve_reversals"].double(), rtol=0, atol=0)
+    torch.testing.assert_close(tv, whole["control_tv"].double(), rtol=1e-12, atol=0)
+    assert bool((whole["valve_reversals"] > 20).all())  # the trace does reverse, often
+    # Hand case: dx = +2, 0, -3, 0, +2 from x0 = 5: two reversals, the held steps skipped
+    wear = WearCounter(f64(5.0), f64(5.0))
+    got = [wear.update(f64([[v]]).reshape(1, 1), f64([[v]]).reshape(1, 1))[1].item() for v in (7, 7, 4, 4, 6)]
+    assert got == [0.0, 0.0, 1.0, 0.0, 1.0]

@@ -131,12 +131,13 @@ class Agent:
         self.optim.load_state_dict(state["optim"])
         self.noise.load_state_dict(state["exploration"])
 
-    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float, *,
+    def export(self, path: str | Path, obs_loc, obs_scale, action_spec, agent_dt: float, io=None, *,
                actor: nn.Module | None = None, **declared) -> Path:
         """Write the actor's deterministic mode (or ``actor``'s: a kept copy, ``training.keep``) as
-        ``policy.pt`` (``agents.export``; ``declared``: the face's head, command map, bounds and declarations)."""
+        ``policy.pt`` (``agents.export``), declaring ``io`` (a ``PolicyIO``; default: the paper's) and
+        ``declared``: the face's head, command map, bounds and declarations."""
         return export_policy(self.actor if actor is None else actor, obs_loc, obs_scale, action_spec, agent_dt, path,
-                             **declared)
+                             io, **declared)
 
 
 #: ``algo.name`` -> ``builder(agent_cfg, algo_cfg, exploration_cfg, action_spec, *, fast_path, obs_dim) -> Agent``.

@@ -6,7 +6,8 @@ only tensors and plain containers and is read with ``torch.load(weights_only=Tru
 ``agents.builder.ACTORS``: DDPG's and TD3's deterministic actor, SAC's ``TanhNormal`` actor)
 builds it again, the checkpoint's actor weights are loaded into it, and the export face
 (``agents.export.exported_module``, with the signature's head, command map, bounds and
-normalisation: ``agents.export.export_face``) wraps it exactly as ``policy.pt`` does. Under
+normalisation: ``agents.export.export_face``; and the checkpoint's ``policy_io``, the observation
+kind and action map with the residual PI's gains) wraps it exactly as ``policy.pt`` does. Under
 ``train.keep=first_above`` the weights are the kept actor's (the checkpoint's ``kept`` entry), as
 in ``policy.pt``. The result computes what the stage's ``policy.pt`` computes (tested).
 
@@ -25,6 +26,7 @@ from torchrl.data import Bounded, Unbounded
 from valve_torchrl.agents.builder import ACTORS
 from valve_torchrl.agents.export import ExportedPolicy, export_face, exported_module
 from valve_torchrl.config import ActorConfig
+from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint, require_keys
 
 __all__ = ["ACTOR_SIGNATURE_KEYS", "actor_from_signature", "load_checkpoint_policy", "policy_from_checkpoint"]
@@ -80,7 +82,11 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     if agent_dt is None:
         raise CheckpointError(f"checkpoint: {path} stores no agent.dt in its config, so the policy's sample "
                               "time is unknown")
-    return exported_module(actor, action_spec=action_spec, agent_dt=float(agent_dt), **export_face(signature))
+    try:  # checkpoints from before obs= and action= hold none: the paper's
+        io = PolicyIO.from_dict(state.get("policy_io"))
+        return exported_module(actor, action_spec=action_spec, agent_dt=float(agent_dt), **export_face(signature, io))
+    except (TypeError, ValueError) as err:  # ConfigError too: an action kind its command map cannot carry
+        raise CheckpointError(f"checkpoint: {path}: its policy_io entry cannot be used ({err})") from None
 
 
 def load_checkpoint_policy(path: str | Path) -> ExportedPolicy:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any, Union
 
 from valve_torchrl.config.schemas import (
+    ActionConfig,
     ActorConfig,
     AgentConfig,
     AnalysisConfig,
@@ -46,6 +47,7 @@ from valve_torchrl.config.schemas import (
     GaussianConfig,
     GradeConfig,
     ModelOrderConfig,
+    ObsConfig,
     OpenLoopConfig,
     PIDConfig,
     PlantConfig,
@@ -179,6 +181,8 @@ RANGES: dict[type, dict[str, Range]] = {
     # training
     RewardConfig: {"delta": gt(0, why="flow units"), "lam": gt(0, why="flow units"), "e_scale": gt(0, why="flow units"),
                    "penalty": FINITE, "max_flow": gt(0, why="flow units"), "min_flow": FINITE,
+                   "travel_weight": ge(0, why="0: off"), "reversal_weight": ge(0, why="0: off"),
+                   "command_weight": ge(0, why="0: off"),
                    "scale": gt(0), "clip": FINITE},
     EnvConfig: {"num_envs": count(1), "episode_steps": count(1), "reference_base": FLOW, "reference_high": count(1),
                 "obs_loc": FINITE, "obs_scale": gt(0)},
@@ -188,6 +192,9 @@ RANGES: dict[type, dict[str, Range]] = {
                   "lr_actor": gt(0), "lr_critic": gt(0), "tau": between(0, 1, low_open=True),
                   "buffer_size": count(1), "grad_clip": gt(0), "utd": gt(0, why="updates per collected frame"),
                   "collect_steps": count(1), "warmup_frames": count(0)},
+    ObsConfig: {"k": count(1, "past (y, u) pairs")},
+    ActionConfig: {"delta_max": gt(0, why="% of travel per agent step"),
+                   "tau_c": gt(0, "s", "the residual PI's closed-loop time constant")},
     CAPSConfig: {"lambda_t": ge(0, why="0: off"), "lambda_s": ge(0, why="0: off"),
                  "sigma_s": ge(0, why="normalised observation units")},
     TD3AlgoConfig: {"policy_noise": ge(0, why="action units"), "noise_clip": ge(0, why="action units"),

@@ -15,11 +15,11 @@ from typing import Any
 from valve_torchrl.plant.nominal import NOMINAL
 
 __all__ = [
-    "ALGO_SCHEMAS", "ActorConfig", "AgentConfig", "AlgoConfig", "AnalysisConfig", "CAPSConfig", "CapaciConfig",
-    "CriticConfig", "CurriculumConfig", "DDPGAlgoConfig", "SACAlgoConfig", "TD3AlgoConfig",
+    "ALGO_SCHEMAS", "ActionConfig", "ActorConfig", "AgentConfig", "AlgoConfig", "AnalysisConfig", "CAPSConfig",
+    "CapaciConfig", "CriticConfig", "CurriculumConfig", "DDPGAlgoConfig", "SACAlgoConfig", "TD3AlgoConfig",
     "EnvConfig", "EstimationConfig", "EvaluateConfig", "ExplorationConfig", "FrontierBoundsConfig",
     "FrontierConfig", "FrontierGridConfig", "FrontierSpecConfig", "GaussianConfig", "GradeConfig",
-    "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "OpenLoopConfig", "PIDConfig",
+    "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "ObsConfig", "OpenLoopConfig", "PIDConfig",
     "PRBSConfig", "PlantConfig", "PolicyControllerConfig", "ReferenceConfig", "ReportConfig", "RewardConfig",
     "SimConfig", "StabilityConfig", "StageConfig", "TrainConfig", "TrainLoopConfig", "TunedPIConfig",
     "VibrationConfig", "ValveConfig",
@@ -207,6 +207,12 @@ class RewardConfig:
     penalty_adds: bool = False  # the stop step's reward: penalty (SPEC) | in-range reward + penalty (the author's)
     scale: float = 1.0  # RewardScaling(scale=...) after the env
     clip: list[float] | None = None  # RewardClipping(low, high) instead, e.g. [0, 1]
+    # Wear costs, subtracted every agent step (0: off, today's reward bit for bit), counted as
+    # plant.metrics counts them over the step's simulator steps: reward -= travel_weight x the
+    # valve travel (%), reversal_weight x the valve reversals, command_weight x |u_t - u_{t-1}| (%).
+    travel_weight: float = 0.0
+    reversal_weight: float = 0.0
+    command_weight: float = 0.0
 
 
 @dataclass
@@ -226,6 +232,25 @@ class EnvConfig:
     command_map: str = "affine"  # affine (u = 50 (a + 1), a in [-1, 1]) | identity (u = a, in %)
     obs_norm: bool = True  # the fixed ObservationNorm (obs_loc, obs_scale); false: raw observations
     error_integral: str = "continuous"  # continuous (every simulator step) | euler (forward Euler at agent.dt)
+
+
+@dataclass
+class ObsConfig:
+    """What the policy observes (``controllers.observation``): ``(y, e, int e)`` and the kind's entries."""
+
+    name: str = "paper"
+    kind: str = "paper"  # a name of controllers.observation.OBSERVATIONS
+    k: int | None = None  # history: the last k pairs (y, u); null for the other kinds
+
+
+@dataclass
+class ActionConfig:
+    """How the actor's action becomes the valve command (``controllers.actions``)."""
+
+    name: str = "absolute"
+    kind: str = "absolute"  # a name of controllers.actions.ACTIONS
+    delta_max: float | None = None  # incremental, residual_pi: % of travel per agent step
+    tau_c: float | None = None  # residual_pi: the SIMC PI's closed-loop time constant, s (null: tight, = L)
 
 
 @dataclass
@@ -398,6 +423,8 @@ class TrainConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)  # ddpg; the algo= options are its subclasses
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)

@@ -27,6 +27,7 @@ from omegaconf import OmegaConf
 
 from valve_torchrl.config.schemas import (
     ALGO_SCHEMAS,
+    ActionConfig,
     AgentConfig,
     CurriculumConfig,
     EvaluateConfig,
@@ -35,6 +36,7 @@ from valve_torchrl.config.schemas import (
     GradeConfig,
     LoggerConfig,
     NoiseConfig,
+    ObsConfig,
     PlantConfig,
     ReferenceConfig,
     ReportConfig,
@@ -56,6 +58,8 @@ GROUP_SCHEMAS = {
     "noise": NoiseConfig,
     "reference": ReferenceConfig,
     "reward": RewardConfig,
+    "obs": ObsConfig,
+    "action": ActionConfig,
     "agent": AgentConfig,
     "exploration": ExplorationConfig,
     "logger": LoggerConfig,

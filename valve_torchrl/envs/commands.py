@@ -14,6 +14,11 @@ The two readings of the paper (README "Two readings of the paper") differ here:
 
 ``COMMAND_MAPS`` is the one registry of maps; ``ValveEnv`` takes its action spec and its command
 from the map, and ``policy.pt`` declares the map it was trained with (``agents.export``).
+
+With ``action=`` (``controllers.actions``) the map is ``action=absolute``'s: the env binds it to
+that kind's ``ActionMap.pct``. ``incremental`` and ``residual_pi`` take an action in [-1, 1]
+scaled by ``action.delta_max``, which is the ``affine`` map's action space; under ``identity``
+the action would be an absolute command, so :func:`check_action_map` refuses the pair.
 """
 
 from __future__ import annotations
@@ -24,9 +29,9 @@ import torch
 from torchrl.data import Bounded, TensorSpec, Unbounded
 
 from valve_torchrl.plant.valve import TRAVEL_MAX, TRAVEL_MIN
-from valve_torchrl.registry import Registry
+from valve_torchrl.registry import ConfigError, Registry
 
-__all__ = ["COMMAND_MAPS", "CommandMap", "action_to_command", "command_to_action"]
+__all__ = ["COMMAND_MAPS", "CommandMap", "action_to_command", "check_action_map", "command_to_action"]
 
 
 def action_to_command(a: torch.Tensor) -> torch.Tensor:
@@ -107,3 +112,15 @@ class IdentityCommand(CommandMap):
             raise FloatingPointError(f"action: infinite command in envs {bad} (env.command_map=identity with "
                                      "valve.clip=false passes the action unclipped); the env's state is unchanged")
         return u
+
+
+def check_action_map(action_kind: str, command_map: str) -> None:
+    """Refuse an ``action=`` kind that the ``env.command_map`` cannot carry (``ConfigError`` naming both).
+
+    Only ``action=absolute`` takes the ``identity`` map; ``incremental`` and ``residual_pi`` need
+    the ``affine`` map's action in [-1, 1] (module docstring).
+    """
+    if action_kind != "absolute" and command_map != "affine":
+        raise ConfigError(f"action={action_kind} scales an action in [-1, 1] by action.delta_max, which needs "
+                          f"env.command_map=affine; env.command_map={command_map} makes the action the command "
+                          "itself: use action=absolute with it, or env.command_map=affine")

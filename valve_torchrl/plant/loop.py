@@ -141,6 +141,12 @@ class Controller(ABC):
     dt: float  # sample time, s
     prefilter: ContinuousLTI | None = None  # driven by e; its states feed ``output``
     sequential: bool = False
+    # ``output`` keeps memory from one sample instant to the next (an RL policy's previous command
+    # or its history of flows and commands): the engine then calls it exactly once per committed
+    # instant, never over a speculative chunk whose tail it would discard.
+    stateful_output: bool = False
+    # ``output`` also reads the valve position (a positioner's reading): ``output(c, r, y, x)``.
+    measures_valve: bool = False
 
     @abstractmethod
     def initial_state(self, r0: torch.Tensor, y0: torch.Tensor, u0: torch.Tensor) -> torch.Tensor:
@@ -148,10 +154,15 @@ class Controller(ABC):
 
     @abstractmethod
     def output(self, c: torch.Tensor, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
-        """Command ``u`` (%), from pre-filter states ``c`` ``(B, K, n_c)`` and ``(B, K)`` signals."""
+        """Command ``u`` (%), from pre-filter states ``c`` ``(B, K, n_c)`` and ``(B, K)`` signals.
+
+        A controller with ``measures_valve`` takes a fourth argument, the valve position ``x``
+        (%, ``(B, K)``) at each step before that step's valve update.
+        """
 
     def step(self, r_seen: torch.Tensor, y_meas: torch.Tensor) -> torch.Tensor:
-        """One step of a sequential controller, ``(B,)`` -> ``(B,)``."""
+        """One step of a sequential controller, ``(B,)`` -> ``(B,)`` (with ``measures_valve``, a third
+        argument: the valve position ``x``, ``(B,)``)."""
         raise NotImplementedError
 
 
@@ -203,7 +214,8 @@ class LoopEngine:
         self._valve = {"clip": plant.clip, "boundary": plant.boundary}
         proc = plant.process
         self.dtype, self.device = proc.Phi.dtype, proc.Phi.device
-        self.max_chunk = 1 if controller.sequential and self.every == 1 else int(max_chunk)
+        one_at_a_time = controller.sequential or controller.stateful_output
+        self.max_chunk = 1 if one_at_a_time and self.every == 1 else int(max_chunk)
         self._chunk = min(64, self.max_chunk)
         self.proc_powers = ScanPowers(proc.Phi, self.max_chunk)
         self._m_full = proc.m.to(self.device).expand(plant.batch)  # whole-step delay, (B,)
@@ -438,7 +450,12 @@ class LoopEngine:
 
         if ctrl.sequential:  # a sample instant alone (K == 1), or a stretch of its hold
             at_sample = self.n % self.every == 0
-            u = ctrl.step(r_seen[:, 0], y_meas[:, 0])[:, None] if at_sample else self.u[:, None].expand(-1, K)
+            if not at_sample:
+                u = self.u[:, None].expand(-1, K)
+            elif ctrl.measures_valve:  # the position before this step's valve update, as _output gives it
+                u = ctrl.step(r_seen[:, 0], y_meas[:, 0], self.x)[:, None]
+            else:
+                u = ctrl.step(r_seen[:, 0], y_meas[:, 0])[:, None]
             C_next = self.c[:, None].expand(-1, K, -1)
         else:
             if self.pre_Gamma is not None:
@@ -497,7 +514,7 @@ class LoopEngine:
         if self.y_bias is not None:
             y0 = y0 + self.y_bias
         y0_meas = y0 if d_out is None else y0 + d_out[:, 0]
-        u = self.controller.output(self.c[:, None], r_seen[:, :1], y0_meas[:, None])[:, 0]
+        u = self._output(self.c[:, None], r_seen[:, :1], y0_meas[:, None])[:, 0]
         if torch.isnan(u).any():
             raise FloatingPointError(f"NaN in the loop: controller {type(self.controller).__name__} returned "
                                      f"NaN at step {self.n} (t = {self.n * self.h:.3f} s)")
@@ -530,8 +547,18 @@ class LoopEngine:
         the instant alone or a stretch of the hold.
         """
         if self.every == 1 or self.n % self.every == 0:
-            return self.controller.output(C_now, r_seen, y_meas)
+            return self._output(C_now, r_seen, y_meas)
         return self.u[:, None].expand_as(r_seen)
+
+    def _output(self, C_now, r_seen, y_meas) -> torch.Tensor:
+        """The controller's output map; a valve-measuring controller also gets the position.
+
+        Over a speculative chunk the valve is stuck at ``self.x`` up to the first slip, and the
+        steps after it are discarded, so ``self.x`` is the position each committed step sees.
+        """
+        if self.controller.measures_valve:
+            return self.controller.output(C_now, r_seen, y_meas, self.x[:, None].expand_as(r_seen))
+        return self.controller.output(C_now, r_seen, y_meas)
 
     def _push_history(self, n_acc: int, x_stuck: torch.Tensor, x_new: torch.Tensor) -> None:
         """Record ``x`` for the committed steps: ``x_stuck`` for all but the last, then ``x_new``."""

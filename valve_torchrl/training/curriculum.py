@@ -36,7 +36,8 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from valve_torchrl.agents.builder import ACTORS, ALGORITHMS
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
-from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS
+from valve_torchrl.controllers.policy_io import policy_io
+from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS, check_action_map
 from valve_torchrl.envs.rewards import REWARDS
 from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh
 from valve_torchrl.training.keep import KEEP_RULES
@@ -56,6 +57,7 @@ def check_options(cfg: TrainConfig) -> None:
                             (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.algo.name),
                             (ACTOR_HEADS, cfg.agent.actor.head)):
         registry.check(value)
+    policy_io(cfg.obs, cfg.action, cfg.plant)  # obs=, action= and their keys (the residual's PI on this plant)
     check_reading(cfg)
     target = str(cfg.agent.sampler.get("_target_"))
     module, _, name = target.rpartition(".")
@@ -68,9 +70,9 @@ def check_options(cfg: TrainConfig) -> None:
 
 
 def check_reading(cfg: TrainConfig) -> None:
-    """The reading's switches (README "Two readings of the paper") against their registries, and
-    the actor head and the algorithm's actor against the action spec the command map and the valve
-    give (``ConfigError``)."""
+    """The reading's switches (README "Two readings of the paper") against their registries, the
+    actor head and the algorithm's actor against the action spec the command map and the valve give,
+    and the ``action=`` kind against the command map (``ConfigError``)."""
     for registry, value in ((ENV_RESETS, cfg.env.reset), (COMMAND_MAPS, cfg.env.command_map),
                             (ERROR_INTEGRALS, cfg.env.error_integral), (KEEP_RULES, cfg.train.keep)):
         registry.check(value)
@@ -78,6 +80,7 @@ def check_reading(cfg: TrainConfig) -> None:
     ACTOR_HEADS.get(cfg.agent.actor.head)(spec)  # a tanh head refuses an unbounded spec, naming the keys
     with torch.random.fork_rng(devices=[]):  # the algorithm's actor on that spec (SAC: tanh head, bounded
         ACTORS.get(cfg.algo.name)(spec, cfg.agent.actor, 3)  # spec), without a draw from the run's generator
+    check_action_map(cfg.action.kind, cfg.env.command_map)  # action=incremental|residual_pi need the affine map
 
 
 def plan_stages(plan: TrainPlan) -> list[StageSpec]:
@@ -89,6 +92,7 @@ def plan_stages(plan: TrainPlan) -> list[StageSpec]:
     for i, stage_cfg in enumerate(plan.stage_cfgs if cur.stages is not None else ()):
         try:  # each stage's physics: the command line's keys against each grade's
             validate_train(stage_cfg)
+            policy_io(stage_cfg.obs, stage_cfg.action, stage_cfg.plant)  # the residual's PI on the stage's plant
         except ConfigError as err:
             raise ConfigError(f"{err} (in curriculum stage {i + 1}, grade {stage_cfg.grade.name})") from None
     if cur.stages is None:

@@ -40,6 +40,7 @@ from valve_torchrl.agents.export import export_face, exported_module
 from valve_torchrl.agents.fast_path import fast_path_enabled
 from valve_torchrl.config import GradeConfig, TrainConfig
 from valve_torchrl.controllers.policy import policy_controller
+from valve_torchrl.controllers.policy_io import LEGACY_SIGNATURE, PolicyIO, policy_io
 from valve_torchrl.envs.transforms import make_env, observation_affine
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
@@ -71,7 +72,7 @@ __all__ = ["METRICS_COLUMNS", "STAGE_FILES", "StageResult", "StageSpec", "metric
 STAGE_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv")
 #: Signature keys added after the first checkpoints were written, with the value those implied.
 SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh", "command_map": "affine", "obs_norm": True,
-                      "error_integral": "continuous"}
+                      "error_integral": "continuous", **LEGACY_SIGNATURE}
 
 
 def metrics_columns(loss_names: tuple[str, ...]) -> tuple[str, ...]:
@@ -176,9 +177,9 @@ def train_stage(
 
     # Create the env, the agent and the replay buffer
     env = make_stage_env(cfg, seed)
-    action_spec = env.action_spec_unbatched
+    action_spec, io = env.action_spec_unbatched, env.base_env.io
     agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path),
-                       algo=cfg.algo, obs_dim=env.observation_spec["observation"].shape[-1])
+                       algo=cfg.algo, obs_dim=io.width)
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
     keep = make_keep_rule(cfg)
@@ -193,7 +194,7 @@ def train_stage(
     if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
         continue_to_budget(state, stage.episodes, f"stage {stage.name} ({out_dir})", may_extend=may_extend)
         keep.load_state_dict(resumed.get("kept"))
-    face = export_face(signature)  # what policy.pt declares: head, command map, bounds, normalisation
+    face = export_face(signature, io)  # what policy.pt declares: head, command map, bounds, normalisation, obs=/action=
     if state.done:
         return _already_finished(stage, state, agent, action_spec, out_dir, keep, face)
     if on_start is not None:
@@ -243,8 +244,13 @@ def make_stage_env(cfg: TrainConfig, seed: int):
     """The stage's batched training env (``envs.make_env``) on its plant and valve."""
     return make_env(cfg.env, cfg.reward, plant_kind=cfg.plant.kind, k=cfg.plant.k, T=cfg.plant.T, L=cfg.plant.L,
                     f_s=cfg.valve.fS, f_d=cfg.valve.fD, sim_dt=cfg.sim.dt, agent_dt=cfg.agent.dt,
-                    disturbances=make_disturbances(cfg.noise), seed=seed, valve_clip=cfg.valve.clip,
-                    valve_boundary=cfg.valve.boundary)
+                    disturbances=make_disturbances(cfg.noise), seed=seed, io=stage_policy_io(cfg),
+                    valve_clip=cfg.valve.clip, valve_boundary=cfg.valve.boundary)
+
+
+def stage_policy_io(cfg: TrainConfig) -> PolicyIO:
+    """The stage's observation kind and action map (``obs=``, ``action=``; the PI on the stage's plant)."""
+    return policy_io(cfg.obs, cfg.action, cfg.plant)
 
 
 def make_keep_rule(cfg: TrainConfig) -> KeptAgent:
@@ -270,12 +276,14 @@ def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
 
     ``action_low``/``action_high`` are the spec's bounds, ``-inf``/``inf`` for an unbounded spec
     (``env.command_map=identity`` with ``valve.clip=false``); ``obs_loc``/``obs_scale`` are what the
-    networks see the observation through (the identity with ``env.obs_norm=false``).
+    networks see the observation through (the ``obs=`` kind's full normalisation, or the identity
+    with ``env.obs_norm=false``); the observation kind and the action map are ``PolicyIO.signature``'s.
     """
+    io = stage_policy_io(cfg)
     unbounded = isinstance(action_spec, Unbounded)
-    loc, scale = observation_affine(cfg.env)
+    loc, scale = observation_affine(cfg.env, io)
     return {
-        "observation_shape": [3],
+        "observation_shape": [io.width],
         "action_shape": list(action_spec.shape),
         "action_low": -math.inf if unbounded else float(action_spec.space.low.min()),
         "action_high": math.inf if unbounded else float(action_spec.space.high.max()),
@@ -291,6 +299,7 @@ def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
         "command_map": cfg.env.command_map,
         "obs_norm": bool(cfg.env.obs_norm),
         "error_integral": cfg.env.error_integral,
+        **io.signature(),
     }
 
 
@@ -496,6 +505,7 @@ def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: Trai
         **agent.state_dict(), "replay": dump_replay(rb), "kept": keep.state_dict(),
         "rng": {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
         "counters": state.state_dict(), "signature": signature, "config": config_dict or {},
+        "policy_io": env.base_env.io.as_dict(),  # the PI's gains too (stage by stage), for agents.rebuild
         "stage": {"name": stage.name, "grade": stage.grade.name, "episodes": stage.episodes},
     })
 
