@@ -92,6 +92,6 @@ def test_wear_is_counted_from_each_envs_own_reset():
 def test_a_bad_wear_weight_is_refused_naming_it_and_nothing_is_written(key, value, app_cfg, tmp_path):
     over = ["grade=I_1", "train.episodes=2", "env.num_envs=2", "agent.compile=false", "train.progress=false",
             "logger=none", f"reward.{key}={value}"]
-    with pytest.raises(ConfigError, match=rf"reward.{key} must be >= 0 and finite \(a wear cost, subtracted\)"):
+    with pytest.raises(ConfigError, match=rf"^reward.{key} must be (a finite number )?>= 0 \(a wear cost, subtracted; 0: off\)"):
         run_training(app_cfg("train", over), tmp_path)
     assert not any(tmp_path.iterdir())

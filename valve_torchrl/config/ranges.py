@@ -153,6 +153,7 @@ FINITE = Range()  # any finite number
 SECONDS = gt(0, "s")
 FLOW = ge(0, why="flow units")
 SEED = Range(low=0, high=2**32, high_open=True, integer=True)
+WEAR = ge(0, why="a wear cost, subtracted; 0: off")
 
 #: Schema -> numeric field -> its range. A subclass inherits its bases' entries (``CapaciConfig``).
 RANGES: dict[type, dict[str, Range]] = {
@@ -181,8 +182,8 @@ RANGES: dict[type, dict[str, Range]] = {
     # training
     RewardConfig: {"delta": gt(0, why="flow units"), "lam": gt(0, why="flow units"), "e_scale": gt(0, why="flow units"),
                    "penalty": FINITE, "max_flow": gt(0, why="flow units"), "min_flow": FINITE,
-                   "travel_weight": ge(0, why="0: off"), "reversal_weight": ge(0, why="0: off"),
-                   "command_weight": ge(0, why="0: off"),
+                   "travel_weight": WEAR, "reversal_weight": WEAR,
+                   "command_weight": WEAR,
                    "scale": gt(0), "clip": FINITE},
     EnvConfig: {"num_envs": count(1), "episode_steps": count(1), "reference_base": FLOW, "reference_high": count(1),
                 "obs_loc": FINITE, "obs_scale": gt(0)},
