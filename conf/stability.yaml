@@ -14,6 +14,7 @@ defaults:
   - reference: benchmark
   - noise: benchmark
   - controller: ddpg
+  - reading: paper_text        # paper_text | author_code: the valve model (README "Two readings of the paper")
 
 sim:
   dt: 0.1
@@ -53,6 +54,7 @@ analysis:
 
 seed: 0
 figures: true
+resume: false   # run again: a finished analysis is skipped, an unfinished one redone (same config)
 
 hydra:
   output_subdir: null   # .hydra/ is written by the run_guard callback, after the no-overwrite check

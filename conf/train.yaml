@@ -8,10 +8,16 @@ defaults:
   - valve: from_grade
   - noise: none
   - reward: hybrid
+  - obs: paper           # what the policy observes: paper | prev_command | valve_position | history
+  - action: absolute     # how its action becomes the command: absolute | incremental | residual_pi
   - agent: ddpg_paper
   - exploration: ou
+  - algo: ddpg            # ddpg | td3 | sac: the loss and its update (conf/algo/); after exploration:
+                           # algo=sac overrides it to none (explicit exploration=... still wins)
   - logger: csv
   - curriculum: single
+  - reading: paper_text        # paper_text | author_code (README "Two readings of the paper")
+  - reading/train: ${reading}   # the training keys of the same reading
   - sweep: null            # a sensitivity sweep of conf/sweep/, for -m: sweep=reward_scale
   - hparams_search: null   # an Optuna search, for -m: hparams_search=grade1_optuna
   - override hydra/launcher: joblib
@@ -47,7 +53,7 @@ hydra:
       _target_: valve_torchrl.apps.RunGuard
       app: train
   run:
-    dir: runs/train/${curriculum.name}_${grade.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: runs/train/${curriculum.name}_${grade.name}_${algo.name}_${agent.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:  # every job of a multirun in its own directory, named by its overrides, e.g.
           # 3_reward:hybrid_x10+seed:0 (no '=' or ',': the path works unquoted in policy=...)
     dir: runs/multirun/${now:%Y-%m-%d_%H-%M-%S}

@@ -77,6 +77,17 @@ def test_four_agents_are_their_four_separate_runs(app_cfg, tmp_path):
     assert [r.seed for r in find_training_runs(tmp_path / "batched")] == [3, 4, 5, 6]
 
 
+def test_agents_with_wear_weights_are_their_separate_runs(app_cfg, tmp_path):
+    """The wear costs (issue 15) live in the env, per env: each agent's share is its separate run's."""
+    wear = ["reward.travel_weight=0.05", "reward.reversal_weight=0.5"]
+    run_training(app_cfg("train", [*TINY, *wear, "train.agents=2"]), tmp_path / "batched")
+    run_training(app_cfg("train", [*TINY, *wear, "seed=1"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
+    plain = rows(tmp_path / "batched" / "1_seed:1" / "metrics.csv")
+    run_training(app_cfg("train", [*TINY, "seed=1"]), tmp_path / "unworn")
+    assert plain[0]["return"] != rows(tmp_path / "unworn" / "metrics.csv")[0]["return"]  # the wear was charged
+
+
 def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, "++train.axes={reward.scale:[1,30]}"]), tmp_path / "batched")  # ints: floats
     run_training(app_cfg("train", [*TINY, "reward.scale=30.0"]), tmp_path / "single")
@@ -134,6 +145,28 @@ def test_agents_in_a_curriculum_promote_on_their_own(app_cfg, tmp_path):
     ("agent.warmup_frames=100", "agent.warmup_frames"),
 ])
 def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, key, app_cfg, tmp_path):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        run_training(app_cfg("train", [*TINY, "train.agents=2", override]), tmp_path / "run")
+    assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("algo=td3", "algo.name"),
+    ("algo=sac", "algo.name"),
+    ("agent.caps.lambda_t=0.5", "agent.caps"),
+    ("obs=history", "obs.name"),
+    ("action=incremental", "action.name"),
+    ("agent.actor.head=linear", "agent.actor.head"),
+    ("env.reset=output_bias", "env.reset"),
+    ("env.obs_norm=false", "env.obs_norm"),
+    ("env.error_integral=euler", "env.error_integral"),
+    ("valve.boundary=zero", "valve.boundary"),
+    ("train.keep=first_above", "train.keep"),
+    ("reading=author_code", "env.command_map"),
+])
+def test_what_the_stack_does_not_do_yet_is_refused_naming_the_key(override, key, app_cfg, tmp_path):
+    """TD3, SAC, CAPS, another obs=/action= kind and the author-code reading's switches: refused
+    under train.agents > 1 (no half support), before anything is written; one agent trains them."""
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         run_training(app_cfg("train", [*TINY, "train.agents=2", override]), tmp_path / "run")
     assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())

@@ -23,16 +23,22 @@ def test_a_registry_lists_its_options_in_the_error_and_refuses_a_second_entry():
 
 
 def test_every_group_registry_holds_the_documented_options():
-    from valve_torchrl.agents.builder import ALGORITHMS
+    from valve_torchrl.agents.builder import ACTORS, ALGORITHMS
     from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
     from valve_torchrl.controllers import CONTROLLERS
+    from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS
     from valve_torchrl.envs.rewards import REWARDS
     from valve_torchrl.plant.process import PROCESSES
+    from valve_torchrl.training.keep import KEEP_RULES
 
     assert PROCESSES.names() == ["foptd", "perturbation", "foptd_perturbed"]
-    assert REWARDS.names() == ["discrete", "continuous", "hybrid"]
-    assert EXPLORATION.names() == ["ou", "gaussian"] and ACTOR_HEADS.names() == ["tanh"]
-    assert ALGORITHMS.names() == ["ddpg"] and LOGGERS.names() == ["csv", "wandb", "none"]
+    assert REWARDS.names() == ["discrete", "continuous", "hybrid", "hybrid_max"]
+    assert EXPLORATION.names() == ["ou", "gaussian", "none"] and ACTOR_HEADS.names() == ["tanh", "linear"]
+    # the two readings' switches (README "Two readings of the paper")
+    assert ENV_RESETS.names() == ["rest", "output_bias"] and COMMAND_MAPS.names() == ["affine", "identity"]
+    assert ERROR_INTEGRALS.names() == ["continuous", "euler"] and KEEP_RULES.names() == ["last", "first_above"]
+    assert ALGORITHMS.names() == ["ddpg", "td3", "sac"] and LOGGERS.names() == ["csv", "wandb", "none"]
+    assert sorted(ACTORS.names()) == sorted(ALGORITHMS.names())  # every algorithm rebuilds its actor (agents.rebuild)
     assert CONTROLLERS.names() == ["pid", "open_loop", "policy", "capaci", "tuned_pi"]
 
 

@@ -155,7 +155,7 @@ class AgentStack:
     def __init__(self, agents: Sequence[Agent], matmul: str = "per_agent"):
         first = agents[0]
         if first.loss_factory is None or not first.networks:
-            raise ValueError(f"agent.algo: the {type(first.loss).__name__} agent declares no networks or "
+            raise ValueError(f"algo.name (or agent.caps): the {type(first.loss).__name__} agent declares no networks or "
                              "loss_factory, so it cannot be stacked over agents")
         self.agents, self.matmul = list(agents), matmul
         self.loss_names, self.in_keys, self.fast_path = first.loss_names, first.in_keys, first.fast_path

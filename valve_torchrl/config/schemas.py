@@ -15,10 +15,11 @@ from typing import Any
 from valve_torchrl.plant.nominal import NOMINAL
 
 __all__ = [
-    "ActorConfig", "AgentConfig", "AnalysisConfig", "CapaciConfig", "CriticConfig", "CurriculumConfig",
+    "ALGO_SCHEMAS", "ActionConfig", "ActorConfig", "AgentConfig", "AlgoConfig", "AnalysisConfig", "CAPSConfig",
+    "CapaciConfig", "CriticConfig", "CurriculumConfig", "DDPGAlgoConfig", "SACAlgoConfig", "TD3AlgoConfig",
     "EnvConfig", "EstimationConfig", "EvaluateConfig", "ExplorationConfig", "FrontierBoundsConfig",
     "FrontierConfig", "FrontierGridConfig", "FrontierSpecConfig", "GaussianConfig", "GradeConfig",
-    "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "OpenLoopConfig", "PIDConfig",
+    "LoggerConfig", "MetricsConfig", "ModelOrderConfig", "NoiseConfig", "ObsConfig", "OpenLoopConfig", "PIDConfig",
     "PRBSConfig", "PlantConfig", "PolicyControllerConfig", "ReferenceConfig", "ReportConfig", "RewardConfig",
     "SimConfig", "StabilityConfig", "StageConfig", "TrainConfig", "TrainLoopConfig", "TunedPIConfig",
     "VibrationConfig", "ValveConfig",
@@ -39,10 +40,17 @@ class PlantConfig:
 
 @dataclass
 class ValveConfig:
-    """Stiction parameters, % of travel (``conf/valve/from_grade.yaml``: nominal x ``grade.friction``)."""
+    """Stiction parameters, % of travel (``conf/valve/from_grade.yaml``: nominal x ``grade.friction``).
+
+    ``clip`` and ``boundary`` are the two readings of the valve model (``plant.valve``): the
+    paper's (clip to [0, 100], the boundary sticks) and the author's Simulink function's
+    (``reading=author_code``: no clip, position 0 at exactly ``|u - x| = fS``).
+    """
 
     fS: float = NOMINAL.fS
     fD: float = NOMINAL.fD
+    clip: bool = True  # clip command and position to the travel [0, 100] %
+    boundary: str = "stick"  # at |u - x| == fS: stick (the paper's reading) | zero (the author's function)
 
 
 @dataclass
@@ -180,8 +188,11 @@ class RewardConfig:
     """Reward family (SPEC section 2) and its TorchRL scaling transform.
 
     ``discrete``: 10 if ``|e| < delta`` else -1; ``hybrid``: ``1/(|e| + lam)`` (max 10 at
-    ``lam = 0.1``); ``continuous`` (reading): the dense cost ``-|e| / e_scale``. All three give
-    ``penalty`` and end the episode when ``y <= 0`` or ``y > max_flow``.
+    ``lam = 0.1``); ``continuous`` (reading): the dense cost ``-|e| / e_scale``; ``hybrid_max``:
+    ``1/max(|e|, lam)`` (the author's Compute Rewards subsystem). Every family ends the episode
+    when the flow leaves ``[min_flow, max_flow]`` (``y <= min_flow`` with ``stop_at_min``, else
+    ``y < min_flow``; ``y > max_flow``), where the reward is ``penalty`` (``penalty_adds``: the
+    in-range reward plus ``penalty``, as the author's ``Add2`` block does).
     """
 
     name: str = "hybrid"
@@ -190,9 +201,18 @@ class RewardConfig:
     lam: float = 0.1  # flow units
     e_scale: float = 10.0  # flow units
     penalty: float = -100.0
-    max_flow: float = 200.0  # reading: the paper's Max_Flow is not given
+    max_flow: float = 200.0  # reading: the paper's Max_Flow is not given (the author's files: 120)
+    min_flow: float = 0.0
+    stop_at_min: bool = True  # y == min_flow also stops (SPEC: y <= 0); false: only y < min_flow (the author's)
+    penalty_adds: bool = False  # the stop step's reward: penalty (SPEC) | in-range reward + penalty (the author's)
     scale: float = 1.0  # RewardScaling(scale=...) after the env
     clip: list[float] | None = None  # RewardClipping(low, high) instead, e.g. [0, 1]
+    # Wear costs, subtracted every agent step (0: off, today's reward bit for bit), counted as
+    # plant.metrics counts them over the step's simulator steps: reward -= travel_weight x the
+    # valve travel (%), reversal_weight x the valve reversals, command_weight x |u_t - u_{t-1}| (%).
+    travel_weight: float = 0.0
+    reversal_weight: float = 0.0
+    command_weight: float = 0.0
 
 
 @dataclass
@@ -207,13 +227,37 @@ class EnvConfig:
     obs_loc: list[float] = field(default_factory=lambda: [60.0, 0.0, 0.0])
     obs_scale: list[float] = field(default_factory=lambda: [25.0, 25.0, 1000.0])
     device: str = "cpu"
+    # The two readings of the paper (README "Two readings of the paper"); defaults: the paper's text.
+    reset: str = "rest"  # rest (at rest at the drawn flow) | output_bias (the drawn flow as a permanent bias)
+    command_map: str = "affine"  # affine (u = 50 (a + 1), a in [-1, 1]) | identity (u = a, in %)
+    obs_norm: bool = True  # the fixed ObservationNorm (obs_loc, obs_scale); false: raw observations
+    error_integral: str = "continuous"  # continuous (every simulator step) | euler (forward Euler at agent.dt)
+
+
+@dataclass
+class ObsConfig:
+    """What the policy observes (``controllers.observation``): ``(y, e, int e)`` and the kind's entries."""
+
+    name: str = "paper"
+    kind: str = "paper"  # a name of controllers.observation.OBSERVATIONS
+    k: int | None = None  # history: the last k pairs (y, u); null for the other kinds
+
+
+@dataclass
+class ActionConfig:
+    """How the actor's action becomes the valve command (``controllers.actions``)."""
+
+    name: str = "absolute"
+    kind: str = "absolute"  # a name of controllers.actions.ACTIONS
+    delta_max: float | None = None  # incremental, residual_pi: % of travel per agent step
+    tau_c: float | None = None  # residual_pi: the SIMC PI's closed-loop time constant, s (null: tight, = L)
 
 
 @dataclass
 class ActorConfig:
     hidden: list[int] = field(default_factory=lambda: [3])  # the paper: FC(3) -> tanh -> FC(1) -> tanh
     activation: str = "tanh"
-    head: str = "tanh"  # output head, a name of agents.builder.ACTOR_HEADS (tanh: bounded to the spec)
+    head: str = "tanh"  # output head, a name of agents.ddpg.ACTOR_HEADS: tanh (bounded to the spec) | linear
 
 
 @dataclass
@@ -223,11 +267,27 @@ class CriticConfig:
 
 
 @dataclass
+class CAPSConfig:
+    """CAPS smoothness terms in the actor loss (Mysore et al. 2021); all 0: off, the loss unchanged.
+
+    ``lambda_t ||pi(s_t) - pi(s_{t+1})||_2`` and ``lambda_s ||pi(s) - pi(s~)||_2``, with
+    ``s~ ~ N(s, sigma_s^2)`` in the actor's (normalised) observation space and ``pi`` the
+    deterministic action in [-1, 1] (``agents.caps``).
+    """
+
+    lambda_t: float = 0.0  # temporal weight
+    lambda_s: float = 0.0  # spatial weight
+    sigma_s: float = 0.0  # std of the spatial perturbation, normalised observation units
+
+
+@dataclass
 class AgentConfig:
-    """DDPG settings (the paper's table by default, ``agent=ddpg_paper``)."""
+    """Networks and training settings shared by the algorithms (the paper's DDPG table, ``agent=ddpg_paper``).
+
+    The algorithm itself (its loss and what only it needs) is the ``algo=`` group (``AlgoConfig``).
+    """
 
     name: str = "ddpg_paper"
-    algo: str = "ddpg"  # the loss and its networks, a name of agents.builder.ALGORITHMS
     dt: float = 1.0  # agent sample time Ts, s
     actor: ActorConfig = field(default_factory=ActorConfig)
     critic: CriticConfig = field(default_factory=CriticConfig)
@@ -248,6 +308,53 @@ class AgentConfig:
     # The replay sampler, built by hydra.utils.instantiate (a torchrl.data Sampler), e.g.
     # {_target_: torchrl.data.PrioritizedSampler, max_capacity: ${agent.buffer_size}, alpha: 0.6, beta: 0.4}
     sampler: Any = field(default_factory=lambda: {"_target_": "torchrl.data.RandomSampler"})
+    caps: CAPSConfig = field(default_factory=CAPSConfig)
+
+
+@dataclass
+class AlgoConfig:
+    """The algorithm (``algo=``): its TorchRL loss and its update (``agents.builder.ALGORITHMS``).
+
+    ``name`` is the registry key. Each option has its own schema, a subclass of this one stored
+    as ``algo/base_<name>``, so a key of another algorithm (``algo=ddpg algo.policy_delay=3``) is
+    refused when Hydra composes the config.
+    """
+
+    name: str = "ddpg"
+
+
+@dataclass
+class DDPGAlgoConfig(AlgoConfig):
+    """The paper's DDPG (``DDPGLoss``): nothing beyond the shared ``agent=`` settings."""
+
+    name: str = "ddpg"
+
+
+@dataclass
+class TD3AlgoConfig(AlgoConfig):
+    """TD3 (Fujimoto et al. 2018) on ``TD3Loss``: twin critics, target smoothing, delayed actor."""
+
+    name: str = "td3"
+    policy_noise: float = 0.2  # target policy smoothing: std of N(0, sigma), action units ([-1, 1] = the travel)
+    noise_clip: float = 0.5  # the smoothing noise is clipped to [-noise_clip, noise_clip], action units
+    policy_delay: int = 2  # the actor and the targets step on every policy_delay-th update (the loop does it)
+    loss_function: str = "l2"  # the critics' TD loss (TorchRL's distance_loss: l2 | l1 | smooth_l1)
+
+
+@dataclass
+class SACAlgoConfig(AlgoConfig):
+    """SAC (Haarnoja et al. 2018, v2: no value network) on ``SACLoss``, a ``TanhNormal`` actor."""
+
+    name: str = "sac"
+    alpha_init: float = 1.0  # initial entropy temperature
+    fixed_alpha: bool = False  # true: alpha stays alpha_init; false: tuned to target_entropy
+    target_entropy: float | None = None  # None: -dim(action) = -1 (TorchRL's "auto")
+    lr_alpha: float = 3e-4  # Adam learning rate of log(alpha)
+    loss_function: str = "l2"  # the critics' TD loss (TorchRL's distance_loss: l2 | l1 | smooth_l1)
+
+
+#: ``algo=`` option -> its schema (stored as ``algo/base_<name>``).
+ALGO_SCHEMAS = {"ddpg": DDPGAlgoConfig, "td3": TD3AlgoConfig, "sac": SACAlgoConfig}
 
 
 @dataclass
@@ -255,7 +362,7 @@ class ExplorationConfig:
     """MATLAB-form exploration noise (SPEC section 2)."""
 
     name: str = "ou"
-    kind: str = "ou"  # a name of agents.ddpg.EXPLORATION (ou | gaussian)
+    kind: str = "ou"  # a name of agents.ddpg.EXPLORATION (ou | gaussian | none)
     sigma_pct: float = 1.5  # sigma_0 in valve-% units (0.03 in action units)
     theta: float = 0.15  # OU mean reversion, 1/s
     decay: float = 1e-5  # sigma_{k+1} = sigma_k (1 - decay), per agent step
@@ -298,6 +405,13 @@ class TrainLoopConfig:
     validation_r: float = 70.0
     validation_duration: float = 300.0  # s
     progress: bool = True  # tqdm bar
+    # Which agent a stage keeps as its policy.pt (training.keep): last | first_above (the author's
+    # toolbox options: the first agent whose running mean return over keep_window episodes reaches
+    # keep_at; the stage stops once it reaches keep_stop_at).
+    keep: str = "last"
+    keep_at: float = 700.0  # SAVE_AGENT_THRESHOLD
+    keep_stop_at: float | None = 730.0  # STOP_TRAINING; null: no stop
+    keep_window: int = 50  # ScoreAveragingWindowLength, episodes
     # N agents in one process (training.agents): seeds seed .. seed + agents - 1, each laid out
     # as its own run; with axes, every value of the axis over those seeds (values x agents).
     agents: int = 1
@@ -320,11 +434,15 @@ class TrainConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)  # ddpg; the algo= options are its subclasses
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     train: TrainLoopConfig = field(default_factory=TrainLoopConfig)
+    reading: str = "paper_text"  # the reading= option that set the keys (README "Two readings of the paper")
     seed: int = 0
     resume: bool = False
     init_from: str | None = None  # warm start from another stage's checkpoint.pt
@@ -345,6 +463,7 @@ class EvaluateConfig:
     controllers: list[str] | None = None  # run several controller options side by side
     policy: str | None = None  # policy.pt for controller=ddpg
     cases: dict[str, list[str]] = field(default_factory=dict)  # case -> ["dotted.key=value", ...]
+    reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     resume: bool = False  # skip a finished job, redo an unfinished one (apps.run_evaluation_job)
     figures: bool = True
@@ -423,8 +542,10 @@ class StabilityConfig:
     prbs: PRBSConfig = field(default_factory=PRBSConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+    reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     figures: bool = True
+    resume: bool = False  # skip a finished analysis, redo an unfinished one (apps.run_stability_job)
 
 
 
@@ -499,6 +620,7 @@ class FrontierConfig:
     policies: list[str] = field(default_factory=list)  # policy.pt files overlaid, each its own marker
     cases: dict[str, list[str]] = field(default_factory=dict)  # multi-case experiments are refused
     zooms: list[list[float]] = field(default_factory=list)  # unused (the experiments set them)
+    reading: str = "paper_text"  # the reading= option (its valve keys; README "Two readings of the paper")
     seed: int = 0
     figures: bool = True
     threads: int | None = 1  # torch intra-op threads for the run; None: torch's default

@@ -3,7 +3,19 @@
 ``policy.pt`` is a TorchScript module mapping ``(y, e, int e)`` in physical units, shape
 ``(..., 3)``, to the valve command in %, shape ``(..., 1)`` (SPEC section 5). The loop feeds it
 exactly what the training env observed: ``e`` against the reference the controller sees, and the
-error integral run every simulator step (``ERROR_INTEGRATOR``), sampled every ``dt``.
+error integral run every simulator step (``ERROR_INTEGRATOR``), sampled every ``dt``; or, for a
+policy that declares ``error_integral = "euler"`` (trained under ``env.error_integral=euler``,
+the author's Discrete-Time Integrator), the forward-Euler sum ``dt * sum_{j<k} e[j]`` of the
+errors at its sample instants (``EulerPolicyController``). ``policy_controller`` picks the one
+the file declares (``declared``: what a file says, or the paper's reading for older files).
+
+A policy trained with another ``obs=`` or ``action=`` declares them as module attributes
+(``controllers.policy_io``: ``obs_kind``, ``obs_keys``, ``obs_k``, ``action_kind``,
+``action_delta_max``, ``action_Kp``, ``action_Ki``). Its input is then ``(..., width)``, the
+declared keys in order, and its output the policy's part of the command in % (the increment, or
+the residual on top of the PI); ``PolicyController`` builds that input with the same ``Observer``
+as the training env, and makes the command with the same ``ActionMap``. A file without the
+attributes (every ``policy.pt`` written before them) is the paper's ``(..., 3)`` absolute policy.
 
 **Trust.** A TorchScript file is code: loading it runs its graph, so load only ``policy.pt``
 files you trust. ``policy=`` also takes a training ``checkpoint.pt`` (any file named
@@ -21,12 +33,17 @@ from pathlib import Path
 import torch
 
 from valve_torchrl.controllers.base import ERROR_INTEGRATOR
+from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.plant.loop import Controller
+from valve_torchrl.registry import ConfigError
 
-__all__ = ["OBS_DIM", "MissingPolicyError", "PolicyController", "PolicyError", "is_checkpoint_name",
-           "load_policy"]
+__all__ = ["OBS_DIM", "EulerPolicyController", "MissingPolicyError", "PolicyController", "PolicyError", "declared",
+           "declared_io", "is_checkpoint_name", "load_policy", "policy_controller"]
 
-OBS_DIM = 3  # (y, e, int e): what the loop feeds a policy (SPEC section 5)
+#: What a ``policy.pt`` declares (``agents.export``), and what a file without the attribute means.
+DECLARATIONS = {"head": "tanh", "command_map": "affine", "obs_norm": True, "error_integral": "continuous"}
+
+OBS_DIM = 3  # (y, e, int e): what the loop feeds a paper policy (SPEC section 5)
 
 
 class PolicyError(ValueError):
@@ -55,16 +72,18 @@ def load_policy(path: str | Path | None) -> torch.nn.Module:
     Returns
     -------
     torch.nn.Module
-        Maps ``(..., 3)`` observations in physical units to ``(..., 1)`` valve % and carries
-        ``agent_dt`` (s) as an attribute.
+        Maps ``(..., width)`` observations in physical units (``(..., 3)`` for a paper policy) to
+        ``(..., 1)`` valve %, and carries ``agent_dt`` (s) and its declared ``PolicyIO``
+        attributes (if any) as attributes.
 
     Raises
     ------
     MissingPolicyError
         No path, or no file there.
     PolicyError
-        An unreadable TorchScript file, or a policy whose input or output shape does not fit
-        the loop (the message names the file and both shapes).
+        An unreadable TorchScript file, a policy whose declared observation or action is unknown
+        or inconsistent, or whose input or output shape does not fit the loop (the message names
+        the file and both shapes).
     valve_torchrl.training.checkpoint.CheckpointError
         A checkpoint that is corrupt or carries no usable signature.
     """
@@ -117,20 +136,36 @@ def _declared_input_dim(module: torch.nn.Module) -> int | None:
     return None
 
 
+def declared_io(module: torch.nn.Module, path: str | Path = "<policy>") -> PolicyIO:
+    """The observation and action a policy module declares (none declared: the paper's).
+
+    Raises
+    ------
+    PolicyError
+        An unknown kind, bad parameters, or keys that do not match the kind (naming the file).
+    """
+    try:
+        return PolicyIO.from_attributes(module)
+    except (ConfigError, TypeError, ValueError) as err:
+        raise PolicyError(f"policy: {path} declares an observation or action this package cannot build: {err}") from None
+
+
 def _check_shapes(module: torch.nn.Module, path: Path) -> None:
-    """Refuse a policy whose input or output does not fit ``(..., 3) -> (..., 1)``."""
-    feeds = f"(..., {OBS_DIM}) = (y, e, int e)"
+    """Refuse a policy whose input or output does not fit ``(..., width) -> (..., 1)``."""
+    io = declared_io(module, path)
+    width = io.width
+    feeds = f"(..., {width}) = ({', '.join(io.keys)})"
     try:
         with torch.no_grad():
-            probe = module(torch.zeros(1, OBS_DIM))
+            probe = module(torch.zeros(1, width))
     except Exception as err:
         n_in = _declared_input_dim(module)
-        if n_in is not None and n_in != OBS_DIM:
+        if n_in is not None and n_in != width:
             raise PolicyError(f"policy: {path} takes inputs of shape (..., {n_in}), but this loop feeds {feeds}") from None
-        raise PolicyError(f"policy: {path} cannot take inputs of shape (1, {OBS_DIM}), what this loop feeds "
+        raise PolicyError(f"policy: {path} cannot take inputs of shape (1, {width}), what this loop feeds "
                           f"({feeds}): {type(err).__name__}: {_last_line(err)}") from None
     if tuple(probe.shape) != (1, 1):
-        raise PolicyError(f"policy: {path} maps inputs of shape (1, {OBS_DIM}) to {tuple(probe.shape)}; "
+        raise PolicyError(f"policy: {path} maps inputs of shape (1, {width}) to {tuple(probe.shape)}; "
                           "this loop needs (1, 1), one valve command in %")
 
 
@@ -145,8 +180,30 @@ def _last_line(err: BaseException) -> str:
     return text.splitlines()[-1] if text else ""
 
 
+def declared(module: torch.nn.Module) -> dict:
+    """What a policy module declares it was trained with (``DECLARATIONS``; older files: the defaults)."""
+    return {k: getattr(module, k, default) for k, default in DECLARATIONS.items()}
+
+
+def policy_controller(module: torch.nn.Module, dt: float | None = None) -> Controller:
+    """The controller that feeds ``module`` the error integral it declares (``error_integral``)."""
+    kind = declared(module)["error_integral"]
+    if kind == "euler":
+        return EulerPolicyController(module, dt)
+    if kind != "continuous":
+        raise PolicyError(f"policy: the file declares error_integral = {kind!r}; this loop feeds 'continuous' or 'euler'")
+    return PolicyController(module, dt)
+
+
 class PolicyController(Controller):
-    """Evaluates a policy module at its sample instants; the command is held in between."""
+    """Evaluates a policy module at its sample instants; the command is held in between.
+
+    The module's declared ``PolicyIO`` (none: the paper's) gives the observation, built by the
+    training env's ``Observer``, and the ``ActionMap`` from its output to the command. A kind
+    with memory (a previous command, a history, an incremental action) starts at rest at each
+    reset of the loop and makes the controller ``stateful_output``; one that reads the valve
+    position makes it ``measures_valve`` (``plant.loop.Controller``).
+    """
 
     prefilter = ERROR_INTEGRATOR
 
@@ -157,15 +214,71 @@ class PolicyController(Controller):
             raise ValueError("controller.dt: the policy file stores no sample time; set controller.dt")
         self.dt = float(dt if dt is not None else stored)
         self._device = None
+        self.io = declared_io(module)
+        self.observer, self.action_map = self.io.observer(), self.io.action_map()
+        self.stateful_output = self.observer.has_memory or self.action_map.has_memory
+        self.measures_valve = self.observer.measures_valve
+        self._paper = self.io == PolicyIO()  # the paper's policy: today's two lines, unchanged
+        self._u_rest: torch.Tensor | None = None
 
     def initial_state(self, r0, y0, u0):
+        self._u_rest = u0.clone()  # the memory fills at the first instant, from the flow seen there
         return torch.zeros(r0.shape[0], 1, dtype=r0.dtype, device=r0.device)
 
-    def output(self, c, r_seen, y_meas):
-        if self._device != r_seen.device:
-            self.module = self.module.to(r_seen.device)
-            self._device = r_seen.device
-        obs = torch.stack([y_meas, r_seen - y_meas, c[..., 0]], -1).to(torch.float32)
+    def _to(self, device) -> None:
+        if self._device != device:
+            self.module = self.module.to(device)
+            self._device = device
+
+    def output(self, c, r_seen, y_meas, x=None):
+        self._to(r_seen.device)
+        return self._act(y_meas, r_seen - y_meas, c[..., 0], x, r_seen.dtype)
+
+    def _act(self, y_meas, e, int_e, x, dtype) -> torch.Tensor:
+        """The command at an instant from the seen flow, error and error integral (and valve position)."""
+        if self._paper:
+            obs = torch.stack([y_meas, e, int_e], -1).to(torch.float32)
+            with torch.no_grad():
+                u = self.module(obs)[..., 0]
+            return u.to(dtype)
+        if self._u_rest is not None:  # the first instant after a reset
+            y_now = y_meas.reshape(y_meas.shape[0], -1)[:, 0]
+            self.observer.reset(y_now, self._u_rest.to(y_meas.dtype))
+            self.action_map.reset(self._u_rest.to(y_meas.dtype))
+            self._u_rest = None
+        obs = self.observer.observe(y_meas, e, int_e, x).to(torch.float32)
         with torch.no_grad():
-            u = self.module(obs)[..., 0]
-        return u.to(r_seen.dtype)
+            p = self.module(obs)[..., 0].to(dtype)
+        u = self.action_map.command(p, e, int_e)
+        self.action_map.commit(u)
+        self.observer.record(y_meas, u)
+        return u
+
+
+class EulerPolicyController(PolicyController):
+    """A policy fed the forward-Euler error integral at its sample time (``error_integral = "euler"``).
+
+    ``int_e[k] = int_e[k-1] + dt e[k-1]`` with ``int_e[0] = 0``: Simulink's Discrete-Time
+    Integrator (Forward Euler, sample time Ts) as the author's observation subsystem has it. The
+    sum lives at the sample instants, so the loop calls ``step`` alone at each of them
+    (``sequential``); the held command between them still runs in chunks. The observation and
+    the command are the declared kind's, as in ``PolicyController`` (the sum is their ``int e``).
+    """
+
+    prefilter = None
+    sequential = True
+
+    def initial_state(self, r0, y0, u0):
+        super().initial_state(r0, y0, u0)
+        self._int_e = torch.zeros(r0.shape[0], dtype=r0.dtype, device=r0.device)
+        return torch.zeros(r0.shape[0], 0, dtype=r0.dtype, device=r0.device)
+
+    def output(self, c, r_seen, y_meas, x=None):  # never called: the loop steps a sequential controller
+        raise NotImplementedError("EulerPolicyController is sequential: the loop calls step()")
+
+    def step(self, r_seen: torch.Tensor, y_meas: torch.Tensor, x: torch.Tensor | None = None) -> torch.Tensor:
+        self._to(r_seen.device)
+        e = r_seen - y_meas
+        u = self._act(y_meas, e, self._int_e, x, r_seen.dtype)
+        self._int_e = self._int_e + self.dt * e
+        return u

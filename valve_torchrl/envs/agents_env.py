@@ -76,12 +76,13 @@ class AgentsValveEnv(ValveEnv):
 
 def make_agents_env(env_cfg: EnvConfig, reward_cfgs: Sequence[RewardConfig], *, seeds: Sequence[int],
                     plant_kind: str, k: float, T: float, L, f_s, f_d, sim_dt: float, agent_dt: float,
-                    disturbances: Disturbances | None = None) -> TransformedEnv:
+                    disturbances: Disturbances | None = None, **env_kwargs) -> TransformedEnv:
     """``make_env`` for ``len(seeds)`` agents of ``env_cfg.num_envs`` envs each (see the module doc).
 
     ``reward_cfgs`` holds each agent's reward config; they may differ in ``scale`` only. Where the
     scales differ, the ``RewardScaling`` transform gets one scale per env (its agent's): the same
     float32 product per reward as each separate run's, ``x 1`` included, which is exact.
+    ``env_kwargs``: ``make_env``'s own (``io``, ``valve_clip``, ``valve_boundary``).
     """
     E, n = env_cfg.num_envs, len(seeds)
     if len(reward_cfgs) != n:
@@ -93,7 +94,7 @@ def make_agents_env(env_cfg: EnvConfig, reward_cfgs: Sequence[RewardConfig], *, 
     batched = type(env_cfg)(**{**vars(env_cfg), "num_envs": n * E})
     env = make_env(batched, first, plant_kind=plant_kind, k=k, T=T, L=L, f_s=f_s, f_d=f_d, sim_dt=sim_dt,
                    agent_dt=agent_dt, disturbances=disturbances, base_cls=AgentsValveEnv, seeds=seeds,
-                   envs_per_agent=E)
+                   envs_per_agent=E, **env_kwargs)
     if len(set(scales)) > 1:
         scaling = [t for t in env.transform if isinstance(t, RewardScaling)]
         per_env = torch.tensor(scales, dtype=scaling[0].scale.dtype).repeat_interleave(E)[:, None]

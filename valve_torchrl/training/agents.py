@@ -52,7 +52,8 @@ import torch
 from torchrl.data import RandomSampler
 
 from valve_torchrl.agents.builder import make_agent
-from valve_torchrl.agents.export import export_policy
+from valve_torchrl.agents.caps import caps_enabled
+from valve_torchrl.agents.export import export_face
 from valve_torchrl.agents.fast_path import fast_path_enabled
 from valve_torchrl.agents.stacking import (
     MATMULS,
@@ -67,6 +68,7 @@ from valve_torchrl.envs.agents_env import make_agents_env
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.simulation import make_disturbances
 from valve_torchrl.training.curriculum import (
+    _started,
     finish_run,
     new_summary,
     plan_stages,
@@ -76,6 +78,15 @@ from valve_torchrl.training.curriculum import (
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.plan import AGENTS_FILE, TrainPlan
 from valve_torchrl.training.replay import make_replay_buffer, prioritized
+from valve_torchrl.training.resume import (
+    announce_fresh_start,
+    apply_learning_rates,
+    check_resume,
+    continue_to_budget,
+    learning_rates,
+    lr_keys,
+    trim_scalar_logs,
+)
 from valve_torchrl.training.stage import (
     STAGE_FILES,
     StageResult,
@@ -83,6 +94,7 @@ from valve_torchrl.training.stage import (
     _already_finished,
     _checkpoint,
     _checkpoints_to_restore,
+    _declared,
     _log_round,
     _progress,
     _restore,
@@ -92,8 +104,10 @@ from valve_torchrl.training.stage import (
     _validate_and_conclude,
     _write_stage_json,
     make_collector,
+    make_keep_rule,
     metrics_columns,
     network_signature,
+    stage_policy_io,
 )
 from valve_torchrl.training.state import TrainingState
 
@@ -139,6 +153,9 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json", *RUN_FILES))
         for d in dirs:
             guard_fresh(d, (*STAGE_FILES, "stages", "training.json"))
+    else:
+        for d in dirs:
+            announce_fresh_start(d)
     listing = {"n_agents": len(runs), "agents_matmul": plan.cfg.train.agents_matmul,
                "curriculum": typed.curriculum.name,
                "axes": {key: list(values) for key, values in plan.cfg.train.axes.items()},
@@ -156,10 +173,11 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     for k in range(len(stages[0])):
         stage_k = [s[k] for s in stages]
         dirs_k = [stage_dir_of(d, st, single) for d, st in zip(dirs, stage_k, strict=True)]
+        later = [stage_dir_of(d, st, single) for d, s in zip(dirs, stages, strict=True) for st in s[k + 1:]]
         results = train_agents_stage(
             stage_k, dirs_k, init_from=prev, carry_replay=typed.curriculum.carry_replay and k > 0,
             resume=typed.resume, matmul=plan.cfg.train.agents_matmul, on_round=on_round, on_start=on_start,
-            config_dicts=[run.plan.resolved for run in runs])
+            config_dicts=[run.plan.resolved for run in runs], may_extend=not any(_started(d) for d in later))
         for summary, st, res in zip(summaries, stage_k, results, strict=True):
             summary["stages"].append(stage_summary(st, res))
         prev = [d / "checkpoint.pt" for d in dirs_k]
@@ -173,9 +191,44 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 
 
+#: What the stack trains only at these values, by key (the paper's DDPG, observation, action and
+#: reading): TD3's delayed actor phase, SAC's temperature and CAPS's terms are update phases that
+#: ``agents.stacking`` does not stack yet, and the other observation kinds, action maps and the
+#: author-code reading (its env switches, its linear head, its keep rule) have no bit-identity
+#: test under the stack. Refused rather than half supported; each a Hydra multirun job meanwhile.
+STACK_ONLY = {
+    "algo.name": "ddpg",
+    "obs.name": "paper",
+    "action.name": "absolute",
+    "agent.actor.head": "tanh",
+    "env.reset": "rest",
+    "env.command_map": "affine",
+    "env.obs_norm": True,
+    "env.error_integral": "continuous",
+    "valve.clip": True,
+    "valve.boundary": "stick",
+    "train.keep": "last",
+}
+
+
+def _get(cfg, key: str):
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
 def check_stackable(plan: TrainPlan) -> None:
     """Refuse what the stack does not do (``ConfigError`` naming the key)."""
     cfg = plan.cfg
+    for stage_cfg in plan.stage_cfgs:
+        other = {key: _get(stage_cfg, key) for key, only in STACK_ONLY.items() if _get(stage_cfg, key) != only}
+        if other:
+            named = ", ".join(f"{key}={value!r} (only {STACK_ONLY[key]!r})" for key, value in other.items())
+            raise ConfigError(f"train.agents > 1 trains the paper's DDPG only for now: {named}; train these as "
+                              "separate runs (a Hydra multirun, -m seed=...)")
+        if caps_enabled(stage_cfg.agent.caps):
+            raise ConfigError("agent.caps: CAPS's terms are not stacked over agents yet (train.agents > 1); "
+                              "set agent.caps.lambda_t and agent.caps.lambda_s to 0, or train separate runs")
     if cfg.train.agents_matmul not in MATMULS:
         raise ConfigError(f"train.agents_matmul must be one of {list(MATMULS)}, got {cfg.train.agents_matmul!r}")
     if cfg.agent.warmup_frames:
@@ -202,6 +255,7 @@ def train_agents_stage(
     on_round: Callable | None = None,
     on_start: Callable | None = None,
     config_dicts: Sequence[dict] | None = None,
+    may_extend: bool = True,
 ) -> list[StageResult]:
     """Train one stage of N agents, agent ``i`` into ``out_dirs[i]`` (see the module doc).
 
@@ -212,6 +266,9 @@ def train_agents_stage(
     cfgs = [st.cfg for st in stages]
     out_dirs = [Path(d) for d in out_dirs]
     restore = [_checkpoints_to_restore(d, resume, w) for d, w in zip(out_dirs, init_from, strict=True)]
+    for i, (resumed, _) in enumerate(restore):  # the same config, and its history (nothing written before)
+        if resumed is not None:
+            check_resume(resumed, out_dirs[i] / "checkpoint.pt", config_dicts[i] if config_dicts else None)
     for d in out_dirs:
         d.mkdir(parents=True, exist_ok=True)
     seeds = [c.seed * 1000 + st.seed_offset for c, st in zip(cfgs, stages, strict=True)]
@@ -220,28 +277,38 @@ def train_agents_stage(
     # Create the env, and each agent from its own seed with its stream, as its separate run does
     env = make_agents_env(cfg.env, [c.reward for c in cfgs], seeds=seeds, plant_kind=cfg.plant.kind, k=cfg.plant.k,
                           T=cfg.plant.T, L=cfg.plant.L, f_s=cfg.valve.fS, f_d=cfg.valve.fD, sim_dt=cfg.sim.dt,
-                          agent_dt=cfg.agent.dt, disturbances=make_disturbances(cfg.noise))
-    action_spec = env.action_spec_unbatched
+                          agent_dt=cfg.agent.dt, disturbances=make_disturbances(cfg.noise), io=stage_policy_io(cfg),
+                          valve_clip=cfg.valve.clip, valve_boundary=cfg.valve.boundary)
+    action_spec, io = env.action_spec_unbatched, env.base_env.io
     fast = fast_path_enabled(cfg.agent.fast_path)
     agents, streams = [], []
     for c, seed in zip(cfgs, seeds, strict=True):
         torch.manual_seed(seed)  # networks, noise and replay draws, as in the separate run
-        agents.append(make_agent(c.agent, c.exploration, action_spec, fast_path=fast))
+        agents.append(make_agent(c.agent, c.exploration, action_spec, fast_path=fast, algo=c.algo, obs_dim=io.width))
         streams.append(_stream(seed, device))
+    keeps = [make_keep_rule(c) for c in cfgs]
     rbs = [make_replay_buffer(c.agent.buffer_size, c.agent.sampler) for c in cfgs]
     for rb, stream in zip(rbs, streams, strict=True):
         rb.set_rng(stream)
     states = [TrainingState() for _ in range(n)]
 
     # Restore each agent (its checkpoint, or a warm start), then stack them
-    signatures = [network_signature(c, action_spec) for c in cfgs]
+    signatures = [{**network_signature(c, action_spec), **a.signature} for c, a in zip(cfgs, agents, strict=True)]
     for i, (resumed, warm) in enumerate(restore):
+        configured_lrs = learning_rates(agents[i].optim)
         _restore(resumed or warm, signatures[i], agents[i], rbs[i], states[i], resumed=resumed is not None,
                  carry_replay=carry_replay, where=out_dirs[i] / "checkpoint.pt" if resumed else init_from[i])
+        if warm is not None:  # a warm start trains with this run's learning rates, not the source's
+            apply_learning_rates(agents[i].optim, configured_lrs, init_from[i], lr_keys(cfgs[i].agent, configured_lrs))
+        if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
+            continue_to_budget(states[i], stages[i].episodes, f"stage {stages[i].name} ({out_dirs[i]})",
+                               may_extend=may_extend)
+            keeps[i].load_state_dict(resumed.get("kept"))
+    faces = [export_face(sig, io) for sig in signatures]  # what each policy.pt declares
     finished = [s.done for s in states]
     if all(finished):
-        return [_already_finished(st, s, a, action_spec, d)
-                for st, s, a, d in zip(stages, states, agents, out_dirs, strict=True)]
+        return [_already_finished(st, s, a, action_spec, d, kp, f)
+                for st, s, a, d, kp, f in zip(stages, states, agents, out_dirs, keeps, faces, strict=True)]
     if any(prioritized(rb) for rb in rbs):
         raise ConfigError("agent.sampler: a prioritized sampler is not supported with several agents yet")
     if device.type != "cpu":
@@ -267,6 +334,7 @@ def train_agents_stage(
         if resumed is not None:  # after the collector's own first reset, as in the separate run
             streams[i].set_state(resumed["rng"]["torch"])
             env_rngs[i].set_state(resumed["rng"]["env"])
+            trim_scalar_logs(out_dirs[i] / "logs", states[i].episodes)  # logged again below
     writers = [MetricsWriter(d / "metrics.csv", metrics_columns(a.loss_names), keep_rows=s.episodes)
                for d, a, s in zip(out_dirs, agents, states, strict=True)]
     loggers = [make_logger(c.logger, d, f"{st.name}_s{c.seed}") if not finished[i] else None
@@ -278,7 +346,7 @@ def train_agents_stage(
     # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
     t0 = [time.perf_counter() - s.wall_s for s in states]
     last_ckpt = [s.episodes for s in states]
-    trackers = [_RoundTracker(E, float(c.env.obs_loc[1]), float(c.env.obs_scale[1])) for c in cfgs]
+    trackers = [_RoundTracker(E, float(f["loc"][1]), float(f["scale"][1])) for f in faces]
     try:
         batches = iter(collector)
         while not all(s.done for s in states):
@@ -293,10 +361,12 @@ def train_agents_stage(
             for i in (i for i in range(n) if active[i]):
                 rows = _log_round(trackers[i], losses[i], time.perf_counter() - t0[i], stages[i], agents[i],
                                   states[i], writers[i], loggers[i], None)
-                _validate_and_conclude(stages[i], agents[i], action_spec, states[i], len(rows), loggers[i])
+                keeps[i].observe(states[i].returns, len(rows), agents[i].actor)
+                _validate_and_conclude(stages[i], agents[i], action_spec, states[i], len(rows), loggers[i], keeps[i],
+                                       faces[i])
                 if states[i].done or states[i].episodes - last_ckpt[i] >= cfgs[i].train.checkpoint_every:
-                    _checkpoint(out_dirs[i] / "checkpoint.pt", stages[i], agents[i], rbs[i], None, states[i],
-                                signatures[i], config_dicts[i] if config_dicts else None,
+                    _checkpoint(out_dirs[i] / "checkpoint.pt", stages[i], agents[i], rbs[i], env, states[i],
+                                signatures[i], config_dicts[i] if config_dicts else None, keeps[i],
                                 agent_state=stack.state_dict(i),
                                 rng={"torch": streams[i].get_state(), "env": env_rngs[i].get_state()})
                     last_ckpt[i] = states[i].episodes
@@ -322,11 +392,12 @@ def train_agents_stage(
     results = []
     for i in range(n):
         if finished[i]:
-            results.append(_already_finished(stages[i], states[i], agents[i], action_spec, out_dirs[i]))
+            results.append(_already_finished(stages[i], states[i], agents[i], action_spec, out_dirs[i], keeps[i],
+                                             faces[i]))
             continue
-        _export(agents[i], cfgs[i], action_spec, out_dirs[i] / "policy.pt")
-        _write_stage_json(out_dirs[i], stages[i], states[i])
-        results.append(_result(out_dirs[i], states[i]))
+        _export(agents[i], keeps[i], cfgs[i], action_spec, faces[i], out_dirs[i] / "policy.pt")
+        _write_stage_json(out_dirs[i], stages[i], states[i], keeps[i])
+        results.append(_result(out_dirs[i], states[i], keeps[i]))
     return results
 
 
@@ -422,7 +493,8 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
         yield update(mask, *tensors), mask
 
 
-def _export(agent, cfg: TrainConfig, action_spec, path: Path) -> Path:
-    """The agent's ``policy.pt``, from a standalone copy of its actor (a view would save every agent's)."""
-    return export_policy(standalone_copy(agent.actor), cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt,
-                         path)
+def _export(agent, keep, cfg: TrainConfig, action_spec, face: dict, path: Path) -> Path:
+    """The agent's ``policy.pt`` behind its declared face (``training.stage._export``), from a standalone
+    copy of its kept actor (a view would save every agent's)."""
+    return agent.export(path, action_spec=action_spec, agent_dt=cfg.agent.dt, actor=standalone_copy(keep.actor(agent.actor)),
+                        obs_loc=face["loc"], obs_scale=face["scale"], **_declared(face))

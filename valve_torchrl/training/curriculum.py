@@ -10,7 +10,10 @@ Layout of a run directory:
 Stage ``n`` warm-starts from stage ``n-1``'s ``checkpoint.pt`` through the same mechanism as
 ``init_from``: actor, critic, targets, optimiser and exploration state carry over; the replay
 buffer starts fresh unless ``curriculum.carry_replay``. With ``resume=true`` finished stages are
-skipped and a half-finished one resumes from its last checkpoint.
+skipped and a half-finished one resumes from its last checkpoint, under the rules of
+``training.resume`` (the same config but for the budget, logging, progress and threads; a raised
+budget trains on). The top-level ``policy.pt`` is written last, atomically: it is the file that
+says a run is complete (make's ``reproduce-train`` target).
 
 Each stage trains on its own config (``TrainPlan.stage_cfgs``, made by the train app's
 ``entry.train_plan``): the run's, with the stage's grade, so the delay and the friction follow the
@@ -23,7 +26,6 @@ from __future__ import annotations
 import importlib
 import logging
 import math
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -31,13 +33,17 @@ from typing import Any
 import torch
 from torchrl.data.replay_buffers.samplers import Sampler
 
-from valve_torchrl.agents.builder import ALGORITHMS
+from valve_torchrl.agents.builder import ACTORS, ALGORITHMS
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
+from valve_torchrl.controllers.policy_io import policy_io
+from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS, check_action_map
 from valve_torchrl.envs.rewards import REWARDS
-from valve_torchrl.io import atomic_write_json, guard_fresh
+from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh
+from valve_torchrl.training.keep import KEEP_RULES
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
+from valve_torchrl.training.resume import announce_fresh_start
 from valve_torchrl.training.stage import STAGE_FILES, StageResult, StageSpec, train_stage
 
 log = logging.getLogger(__name__)
@@ -49,9 +55,11 @@ __all__ = ["TrainPlan", "check_options", "finish_run", "new_summary", "plan_stag
 def check_options(cfg: TrainConfig) -> None:
     """Every key of a training config that names code, against its registry (``ConfigError``)."""
     for registry, value in ((REWARDS, cfg.reward.kind), (EXPLORATION, cfg.exploration.kind),
-                            (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.agent.algo),
+                            (LOGGERS, cfg.logger.kind), (ALGORITHMS, cfg.algo.name),
                             (ACTOR_HEADS, cfg.agent.actor.head)):
         registry.check(value)
+    policy_io(cfg.obs, cfg.action, cfg.plant)  # obs=, action= and their keys (the residual's PI on this plant)
+    check_reading(cfg)
     target = str(cfg.agent.sampler.get("_target_"))
     module, _, name = target.rpartition(".")
     try:  # what hydra.utils.instantiate will import (hydra's get_class would also log the failure)
@@ -60,6 +68,20 @@ def check_options(cfg: TrainConfig) -> None:
         sampler = None
     if not (isinstance(sampler, type) and issubclass(sampler, Sampler)):
         raise ConfigError(f"agent.sampler._target_ must name a torchrl.data Sampler class, got {target!r}")
+
+
+def check_reading(cfg: TrainConfig) -> None:
+    """The reading's switches (README "Two readings of the paper") against their registries, the
+    actor head and the algorithm's actor against the action spec the command map and the valve give,
+    and the ``action=`` kind against the command map (``ConfigError``)."""
+    for registry, value in ((ENV_RESETS, cfg.env.reset), (COMMAND_MAPS, cfg.env.command_map),
+                            (ERROR_INTEGRALS, cfg.env.error_integral), (KEEP_RULES, cfg.train.keep)):
+        registry.check(value)
+    spec = COMMAND_MAPS.get(cfg.env.command_map)(cfg.valve.clip).spec((1,))
+    ACTOR_HEADS.get(cfg.agent.actor.head)(spec)  # a tanh head refuses an unbounded spec, naming the keys
+    with torch.random.fork_rng(devices=[]):  # the algorithm's actor on that spec (SAC: tanh head, bounded
+        ACTORS.get(cfg.algo.name)(spec, cfg.agent.actor, 3)  # spec), without a draw from the run's generator
+    check_action_map(cfg.action.kind, cfg.env.command_map)  # action=incremental|residual_pi need the affine map
 
 
 def plan_stages(plan: TrainPlan) -> list[StageSpec]:
@@ -71,6 +93,7 @@ def plan_stages(plan: TrainPlan) -> list[StageSpec]:
     for i, stage_cfg in enumerate(plan.stage_cfgs if cur.stages is not None else ()):
         try:  # each stage's physics: the command line's keys against each grade's
             validate_train(stage_cfg)
+            policy_io(stage_cfg.obs, stage_cfg.action, stage_cfg.plant)  # the residual's PI on the stage's plant
         except ConfigError as err:
             raise ConfigError(f"{err} (in curriculum stage {i + 1}, grade {stage_cfg.grade.name})") from None
     if cur.stages is None:
@@ -107,14 +130,17 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
     single = typed.curriculum.stages is None
     if not typed.resume:
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json"))
+    else:
+        announce_fresh_start(out_dir)
     t0 = time.perf_counter()
     summary = new_summary(typed)
     prev_ckpt = Path(typed.init_from) if typed.init_from else None
-    for i, stage in enumerate(stages):
-        stage_dir = stage_dir_of(out_dir, stage, single)
+    dirs = [stage_dir_of(out_dir, stage, single) for stage in stages]
+    for i, (stage, stage_dir) in enumerate(zip(stages, dirs, strict=True)):
         res = train_stage(
             stage, stage_dir, init_from=prev_ckpt, carry_replay=typed.curriculum.carry_replay and i > 0,
             resume=typed.resume, on_round=on_round, on_start=on_start, config_dict=plan.resolved,
+            may_extend=not any(_started(d) for d in dirs[i + 1:]),
         )
         summary["stages"].append(stage_summary(stage, res))
         prev_ckpt = stage_dir / "checkpoint.pt"
@@ -136,14 +162,15 @@ def stage_summary(stage: StageSpec, res: StageResult) -> dict[str, Any]:
     return {"stage": stage.name, "grade": stage.grade.name, "L": stage.L, "fS": stage.f_s, "fD": stage.f_d,
             "episodes": res.episodes, "budget": stage.episodes, "frames": res.frames, "updates": res.updates,
             "wall_s": res.wall_s, "promoted": res.promoted, "reason": res.reason,
-            "final_return": _final_return(res.returns, stage.promote_window), "validation": res.validation}
+            "final_return": _final_return(res.returns, stage.promote_window), "validation": res.validation,
+            **({"kept_episode": res.kept_episode} if stage.cfg.train.keep != "last" else {})}
 
 
 def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summary: dict[str, Any],
                t0: float) -> dict[str, Any]:
-    """A curriculum's final ``policy.pt`` and learning curves, then ``training.json``; the summary."""
-    if typed.curriculum.stages is not None:
-        shutil.copyfile(out_dir / "stages" / stages[-1].name / "policy.pt", out_dir / "policy.pt")
+    """A curriculum's learning curves, then ``training.json``, then its final ``policy.pt``; the summary."""
+    single = typed.curriculum.stages is None
+    if not single:
         from valve_torchrl.reporting.figures import plot_learning_curves
 
         plot_learning_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
@@ -156,4 +183,21 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
     summary["wall_s"] = time.perf_counter() - t0
     summary["stage_wall_s"] = sum(s["wall_s"] for s in summary["stages"])
     atomic_write_json(out_dir / "training.json", summary)
+    if not single:
+        _publish_policy(out_dir / "stages" / stages[-1].name / "policy.pt", out_dir / "policy.pt")
     return summary
+
+
+def _publish_policy(final: Path, top: Path) -> None:
+    """The curriculum's ``policy.pt``: written last, and whole or not at all (make's reproduce-train
+    target is this file). Left as it is when it holds the same policy, so a resume of a finished run
+    does not make it look newer than the evaluations and fronts made from it (``apps.run_evaluation_job``
+    and make's reproduce-frontier refuse those)."""
+    data = final.read_bytes()
+    if not (top.is_file() and top.read_bytes() == data):
+        atomic_write_bytes(top, data)
+
+
+def _started(stage_dir: Path) -> bool:
+    """Whether a stage has begun training (a checkpoint, or episodes logged)."""
+    return (stage_dir / "checkpoint.pt").exists() or (stage_dir / "metrics.csv").exists()

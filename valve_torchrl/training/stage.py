@@ -33,17 +33,20 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.collectors import Collector
+from torchrl.data import Unbounded
 
 from valve_torchrl.agents.builder import Agent, make_agent, make_update
-from valve_torchrl.agents.export import exported_module
+from valve_torchrl.agents.export import export_face, exported_module
 from valve_torchrl.agents.fast_path import fast_path_enabled
 from valve_torchrl.config import GradeConfig, TrainConfig
-from valve_torchrl.controllers.policy import PolicyController
-from valve_torchrl.envs.transforms import make_env
+from valve_torchrl.controllers.policy import policy_controller
+from valve_torchrl.controllers.policy_io import LEGACY_SIGNATURE, PolicyIO, policy_io
+from valve_torchrl.envs.transforms import make_env, observation_affine
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
-from valve_torchrl.simulation import make_disturbances, make_plant, simulate
+from valve_torchrl.simulation import make_disturbances, make_plant, resolve_device, simulate
 from valve_torchrl.training.checkpoint import check_signature, load_checkpoint, save_checkpoint
+from valve_torchrl.training.keep import KeptAgent
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.replay import (
     dump_replay,
@@ -51,6 +54,14 @@ from valve_torchrl.training.replay import (
     make_replay_buffer,
     replay_updates,
     update_options,
+)
+from valve_torchrl.training.resume import (
+    apply_learning_rates,
+    check_resume,
+    continue_to_budget,
+    learning_rates,
+    lr_keys,
+    trim_scalar_logs,
 )
 from valve_torchrl.training.state import TrainingState
 
@@ -60,7 +71,8 @@ __all__ = ["METRICS_COLUMNS", "STAGE_FILES", "StageResult", "StageSpec", "metric
 
 STAGE_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv")
 #: Signature keys added after the first checkpoints were written, with the value those implied.
-SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh"}
+SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh", "command_map": "affine", "obs_norm": True,
+                      "error_integral": "continuous", **LEGACY_SIGNATURE}
 
 
 def metrics_columns(loss_names: tuple[str, ...]) -> tuple[str, ...]:
@@ -117,6 +129,7 @@ class StageResult:
     promoted: bool
     reason: str
     returns: list[float] = field(repr=False, default_factory=list)
+    kept_episode: int | None = None  # train.keep=first_above: the episode of the kept agent (training.keep)
     #: The fixed validation scenario with the final policy: episode, iae, settling_time_s, ...
     validation: dict[str, float] = field(default_factory=dict)
 
@@ -131,6 +144,7 @@ def train_stage(
     on_round: Callable[[dict[str, Any]], None] | None = None,
     on_start: Callable[[Any], None] | None = None,
     config_dict: dict | None = None,
+    may_extend: bool = True,
 ) -> StageResult:
     """Train one stage into ``out_dir`` (``checkpoint.pt``, ``policy.pt``, ``metrics.csv``).
 
@@ -142,50 +156,68 @@ def train_stage(
         Warm start from another stage's checkpoint: networks, targets, optimiser and exploration
         state (and the replay buffer with ``carry_replay``).
     resume : bool
-        Continue from ``out_dir/checkpoint.pt`` (a killed run); a finished stage returns at once.
+        Continue from ``out_dir/checkpoint.pt`` (a killed run), after the checks of
+        ``training.resume.check_resume``; a finished stage returns at once (exporting what a kill
+        left unexported), unless its budget was raised and ``may_extend``.
     on_round : callable, optional
         Called after each round with the counters (tests interrupt runs through it).
     on_start : callable, optional
         Called with the loss module once its state is restored, before any collection.
     config_dict : dict, optional
-        The run's resolved config, stored in every checkpoint.
+        The run's resolved config, stored in every checkpoint (and checked on resume).
+    may_extend : bool
+        A finished stage may train on to a raised budget (false: a later stage started from it).
     """
     cfg, out_dir = stage.cfg, Path(out_dir)
     resumed, warm = _checkpoints_to_restore(out_dir, resume, init_from)
+    if resumed is not None:  # the same config, and its history on disk (nothing is written before)
+        check_resume(resumed, out_dir / "checkpoint.pt", config_dict)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed := cfg.seed * 1000 + stage.seed_offset)  # networks, noise and replay draws
 
     # Create the env, the agent and the replay buffer
     env = make_stage_env(cfg, seed)
-    action_spec = env.action_spec_unbatched
-    agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path))
+    action_spec, io = env.action_spec_unbatched, env.base_env.io
+    agent = make_agent(cfg.agent, cfg.exploration, action_spec, fast_path=fast_path_enabled(cfg.agent.fast_path),
+                       algo=cfg.algo, obs_dim=io.width)
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
+    keep = make_keep_rule(cfg)
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
-    signature = network_signature(cfg, action_spec)
+    signature = {**network_signature(cfg, action_spec), **agent.signature}
+    configured_lrs = learning_rates(agent.optim)
     _restore(resumed or warm, signature, agent, rb, state, resumed=resumed is not None, carry_replay=carry_replay,
              where=out_dir / "checkpoint.pt" if resumed else init_from)
+    if warm is not None:  # a warm start trains with this run's learning rates, not the source's
+        apply_learning_rates(agent.optim, configured_lrs, init_from, lr_keys(cfg.agent, configured_lrs))
+    if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
+        continue_to_budget(state, stage.episodes, f"stage {stage.name} ({out_dir})", may_extend=may_extend)
+        keep.load_state_dict(resumed.get("kept"))
+    face = export_face(signature, io)  # what policy.pt declares: head, command map, bounds, normalisation, obs=/action=
     if state.done:
-        return _already_finished(stage, state, agent, action_spec, out_dir)
+        return _already_finished(stage, state, agent, action_spec, out_dir, keep, face)
     if on_start is not None:
         on_start(agent.loss)
 
     # Create the collector, the loggers and the update
     collector = make_collector(env, agent.policy, cfg.agent.collect_steps, cfg.env.episode_steps,
-                               rounds_left=_rounds(stage.episodes, cfg.env.num_envs) - state.rounds,
+                               rounds_left=_rounds(stage.episodes - state.episodes, cfg.env.num_envs),
                                warmup_frames=max(0, cfg.agent.warmup_frames - state.frames))
     if resumed is not None:  # after the collector's own first reset, as in the uninterrupted run
         torch.set_rng_state(resumed["rng"]["torch"])
         env.base_env.rng.set_state(resumed["rng"]["env"])
     writer = MetricsWriter(out_dir / "metrics.csv", metrics_columns(agent.loss_names), keep_rows=state.episodes)
+    if resumed is not None:  # the scalars of episodes past the checkpoint are logged again below
+        trim_scalar_logs(out_dir / "logs", state.episodes)
     logger = make_logger(cfg.logger, out_dir, f"{stage.name}_s{cfg.seed}")
     bar = _progress(cfg.train.progress, stage.episodes, state.episodes, stage.name)
-    update = make_update(agent, cfg.agent.grad_clip, cfg.agent.compile, **update_options(rb))
+    update = make_update(agent, cfg.agent.grad_clip, cfg.agent.compile, first_update=state.updates,
+                         **update_options(rb))
 
     # Run the rounds: collect and update, log, validate, promote or stop, checkpoint
     t0, last_ckpt = time.perf_counter() - state.wall_s, state.episodes
-    tracker = _RoundTracker(cfg.env.num_envs, float(cfg.env.obs_loc[1]), float(cfg.env.obs_scale[1]))
+    tracker = _RoundTracker(cfg.env.num_envs, float(face["loc"][1]), float(face["scale"][1]))
     with _closing(collector, logger, bar):
         batches = iter(collector)
         while not state.done:
@@ -193,17 +225,18 @@ def train_stage(
             collector.reset()  # every round starts from a reset (see the module docstring)
             losses = _collect_round(batches, collector, tracker, rb, agent, update, cfg, state)
             rows = _log_round(tracker, losses, time.perf_counter() - t0, stage, agent, state, writer, logger, bar)
-            _validate_and_conclude(stage, agent, action_spec, state, len(rows), logger)
+            keep.observe(state.returns, len(rows), agent.actor)
+            _validate_and_conclude(stage, agent, action_spec, state, len(rows), logger, keep, face)
             if state.done or state.episodes - last_ckpt >= cfg.train.checkpoint_every:
-                _checkpoint(out_dir / "checkpoint.pt", stage, agent, rb, env, state, signature, config_dict)
+                _checkpoint(out_dir / "checkpoint.pt", stage, agent, rb, env, state, signature, config_dict, keep)
                 last_ckpt = state.episodes
             if on_round is not None:
                 on_round(state.state_dict())
 
-    # Export the policy and the stage's summary
-    agent.export(out_dir / "policy.pt", cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
-    _write_stage_json(out_dir, stage, state)
-    return _result(out_dir, state)
+    # Export the kept policy (the last agent, or train.keep's) and the stage's summary
+    _export(out_dir, agent, keep, action_spec, cfg, face)
+    _write_stage_json(out_dir, stage, state, keep)
+    return _result(out_dir, state, keep)
 
 
 # ------------------------------------------------------------------------------ factories
@@ -211,7 +244,19 @@ def make_stage_env(cfg: TrainConfig, seed: int):
     """The stage's batched training env (``envs.make_env``) on its plant and valve."""
     return make_env(cfg.env, cfg.reward, plant_kind=cfg.plant.kind, k=cfg.plant.k, T=cfg.plant.T, L=cfg.plant.L,
                     f_s=cfg.valve.fS, f_d=cfg.valve.fD, sim_dt=cfg.sim.dt, agent_dt=cfg.agent.dt,
-                    disturbances=make_disturbances(cfg.noise), seed=seed)
+                    disturbances=make_disturbances(cfg.noise), seed=seed, io=stage_policy_io(cfg),
+                    valve_clip=cfg.valve.clip, valve_boundary=cfg.valve.boundary)
+
+
+def stage_policy_io(cfg: TrainConfig) -> PolicyIO:
+    """The stage's observation kind and action map (``obs=``, ``action=``; the PI on the stage's plant)."""
+    return policy_io(cfg.obs, cfg.action, cfg.plant)
+
+
+def make_keep_rule(cfg: TrainConfig) -> KeptAgent:
+    """The stage's ``train.keep`` rule (``training.keep``); ``train.keep_window`` episodes."""
+    t = cfg.train
+    return KeptAgent(t.keep, t.keep_at, t.keep_stop_at, t.keep_window)
 
 
 def make_collector(env, policy, collect_steps: int, episode_steps: int, *, rounds_left: int,
@@ -227,30 +272,51 @@ def make_collector(env, policy, collect_steps: int, episode_steps: int, *, round
 
 
 def network_signature(cfg: TrainConfig, action_spec) -> dict[str, Any]:
-    """What a checkpoint must match to be loaded into this run."""
+    """What a checkpoint must match to be loaded into this run (and what ``policy.pt`` declares).
+
+    ``action_low``/``action_high`` are the spec's bounds, ``-inf``/``inf`` for an unbounded spec
+    (``env.command_map=identity`` with ``valve.clip=false``); ``obs_loc``/``obs_scale`` are what the
+    networks see the observation through (the ``obs=`` kind's full normalisation, or the identity
+    with ``env.obs_norm=false``); the observation kind and the action map are ``PolicyIO.signature``'s.
+    """
+    io = stage_policy_io(cfg)
+    unbounded = isinstance(action_spec, Unbounded)
+    loc, scale = observation_affine(cfg.env, io)
     return {
-        "observation_shape": [3],
+        "observation_shape": [io.width],
         "action_shape": list(action_spec.shape),
-        "action_low": float(action_spec.space.low.min()),
-        "action_high": float(action_spec.space.high.max()),
-        "algo": cfg.agent.algo,
+        "action_low": -math.inf if unbounded else float(action_spec.space.low.min()),
+        "action_high": math.inf if unbounded else float(action_spec.space.high.max()),
+        "algo": cfg.algo.name,
         "actor_hidden": list(cfg.agent.actor.hidden),
         "actor_activation": cfg.agent.actor.activation,
         "actor_head": cfg.agent.actor.head,
         "critic_state_cells": list(cfg.agent.critic.state_cells),
         "critic_action_cells": int(cfg.agent.critic.action_cells),
-        "obs_loc": [float(v) for v in cfg.env.obs_loc],
-        "obs_scale": [float(v) for v in cfg.env.obs_scale],
+        "obs_loc": [float(v) for v in loc],
+        "obs_scale": [float(v) for v in scale],
         "exploration_kind": cfg.exploration.kind,
+        "command_map": cfg.env.command_map,
+        "obs_norm": bool(cfg.env.obs_norm),
+        "error_integral": cfg.env.error_integral,
+        **io.signature(),
     }
+
+
+def _declared(face: dict) -> dict:
+    """The export face's keywords other than ``loc`` and ``scale``."""
+    return {k: v for k, v in face.items() if k not in ("loc", "scale")}
 
 
 # --------------------------------------------------------------------- the steps of a round
 def _collect_round(batches: Iterator, collector: Collector, tracker: _RoundTracker, rb, agent: Agent, update,
                    cfg: TrainConfig, state: TrainingState) -> dict[str, float]:
-    """One round's batches, each stored and followed by its updates; the round's mean losses."""
+    """One round's batches, each stored and followed by its updates; the round's mean losses.
+
+    A loss is averaged over the updates that computed it (TD3's actor loss: every ``policy_delay``-th).
+    """
     a = cfg.agent
-    sums, n_updates = [0.0] * len(agent.loss_names), 0
+    sums, counts = [0.0] * len(agent.loss_names), [0] * len(agent.loss_names)
     for _ in range(cfg.env.episode_steps // a.collect_steps):
         batch = next(batches, None)
         if batch is None:
@@ -264,12 +330,13 @@ def _collect_round(batches: Iterator, collector: Collector, tracker: _RoundTrack
         # Update the agent: utd updates per collected frame
         n_up = int(round(a.utd * frames)) if len(rb) >= a.batch_size else 0
         for losses in replay_updates(rb, update, n_up, a.batch_size, agent.in_keys, blocks=agent.fast_path):
-            sums = [s + loss for s, loss in zip(sums, losses, strict=True)]
+            for i, loss in enumerate(losses):
+                if loss is not None:  # None: its phase did not run in this update
+                    sums[i], counts[i] = sums[i] + loss, counts[i] + 1
         state.updates += n_up
-        n_updates += n_up
         agent.noise.step(frames)
         collector.update_policy_weights_()
-    return {name: float(s) / n_updates if n_updates else math.nan for name, s in zip(agent.loss_names, sums, strict=True)}
+    return {name: float(s) / n if n else math.nan for name, s, n in zip(agent.loss_names, sums, counts, strict=True)}
 
 
 def _log_round(tracker: _RoundTracker, losses: dict[str, float], wall: float, stage: StageSpec, agent: Agent,
@@ -298,12 +365,12 @@ def _log_round(tracker: _RoundTracker, losses: dict[str, float], wall: float, st
 
 
 def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: TrainingState, n_new: int,
-                           logger) -> None:
-    """Validate on the fixed scenario when due; promote early, or stop at the budget."""
+                           logger, keep: KeptAgent, face: dict) -> None:
+    """Validate on the fixed scenario when due; promote early, stop by ``train.keep``'s rule, or at the budget."""
     cfg, ep_now = stage.cfg, state.episodes
     every = cfg.train.validate_every
     if ep_now // every != (ep_now - n_new) // every:
-        val = _validation(agent.actor, cfg, action_spec)
+        val = _validation(agent.actor, cfg, action_spec, face)
         state.validation = {"episode": ep_now, **val}
         if logger is not None:
             for k, v in val.items():
@@ -311,23 +378,28 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
         log.info("%s episode %d: return %.1f, validation IAE %.1f, settling %.0f s", stage.name, ep_now,
                  sum(state.returns[-n_new:]) / n_new, val["iae"], val["settling_time_s"])
     reason = _promotion(state.returns, stage.promote_at, stage.promote_window)
-    finished = ep_now >= stage.episodes or reason is not None
+    stop = keep.stop_reason(state.returns, n_new) if reason is None else None
+    finished = ep_now >= stage.episodes or reason is not None or stop is not None
     if reason is not None:
         state.promoted, state.reason = True, reason
         log.info("stage %s promoted at episode %d: %s", stage.name, ep_now, reason)
+    elif stop is not None:
+        state.reason = stop
+        log.info("stage %s stopped at episode %d: %s", stage.name, ep_now, stop)
     elif finished:
         state.reason = f"budget of {stage.episodes} episodes reached"
     state.done = finished
-    if finished and state.validation.get("episode") != ep_now:  # the final policy's
-        state.validation = {"episode": ep_now, **_validation(agent.actor, cfg, action_spec)}
+    if finished and (state.validation.get("episode") != ep_now or keep.actor_state is not None):  # the kept policy's
+        state.validation = {"episode": ep_now, **_validation(keep.actor(agent.actor), cfg, action_spec, face)}
 
 
-def _validation(actor, cfg: TrainConfig, action_spec) -> dict[str, float]:
-    """The fixed validation scenario: a step on the stage's plant, with the current actor."""
+def _validation(actor, cfg: TrainConfig, action_spec, face: dict) -> dict[str, float]:
+    """The fixed validation scenario: a step on the stage's plant (at rest, no bias), with ``actor``,
+    on ``sim.device``."""
     t = cfg.train
-    module = exported_module(actor, cfg.env.obs_loc, cfg.env.obs_scale, action_spec, cfg.agent.dt)
-    plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt)
-    res = simulate(plant, PolicyController(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
+    module = exported_module(actor, action_spec=action_spec, agent_dt=cfg.agent.dt, **face)
+    plant = make_plant(cfg.plant, cfg.valve, cfg.sim.dt, device=resolve_device(cfg.sim.device))
+    res = simulate(plant, policy_controller(module, cfg.agent.dt), Waveform.constant(t.validation_r), Disturbances(),
                    h=cfg.sim.dt, duration=t.validation_duration, seed=0, y0=t.validation_y0, step_response=True)
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
 
@@ -428,28 +500,51 @@ def _closing(collector: Collector, logger, bar):
 
 
 def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: TrainingState,
-                signature: dict, config_dict: dict | None, *, agent_state: dict | None = None,
+                signature: dict, config_dict: dict | None, keep: KeptAgent, *, agent_state: dict | None = None,
                 rng: dict | None = None) -> None:
     """``agent_state`` and ``rng``: given by stacked agents (``training.agents``), else read here."""
     save_checkpoint(path, {
         **(agent_state if agent_state is not None else agent.state_dict()), "replay": dump_replay(rb),
+        "kept": keep.state_dict(),
         "rng": rng if rng is not None else {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
         "counters": state.state_dict(), "signature": signature, "config": config_dict or {},
+        "policy_io": env.base_env.io.as_dict(),  # the PI's gains too (stage by stage), for agents.rebuild
         "stage": {"name": stage.name, "grade": stage.grade.name, "episodes": stage.episodes},
     })
 
 
-def _already_finished(stage: StageSpec, state: TrainingState, agent: Agent, action_spec, out_dir: Path) -> StageResult:
+def _already_finished(stage: StageSpec, state: TrainingState, agent: Agent, action_spec, out_dir: Path,
+                      keep: KeptAgent, face: dict) -> StageResult:
+    """A finished stage's result; what a kill after its final checkpoint left unwritten is exported now.
+
+    The final checkpoint is written before ``policy.pt`` and ``stage.json``; the agent (and the kept
+    actor) restored from it is the one that would have exported them, so they come out as they would have.
+    """
     log.info("stage %s already finished (%s)", stage.name, state.reason)
     if not state.validation:  # checkpoints from before the final validation
-        state.validation = {"episode": state.episodes, **_validation(agent.actor, stage.cfg, action_spec)}
-    return _result(out_dir, state)
+        state.validation = {"episode": state.episodes, **_validation(keep.actor(agent.actor), stage.cfg, action_spec,
+                                                                     face)}
+    missing = [name for name in ("policy.pt", "stage.json") if not (out_dir / name).is_file()]
+    if "policy.pt" in missing:
+        _export(out_dir, agent, keep, action_spec, stage.cfg, face)
+    if "stage.json" in missing:
+        _write_stage_json(out_dir, stage, state, keep)
+    if missing:
+        log.warning("stage %s: finished, but %s had not been written (killed after its final checkpoint); "
+                    "exported from that checkpoint now", stage.name, " and ".join(missing))
+    return _result(out_dir, state, keep)
 
 
-def _write_stage_json(out_dir: Path, stage: StageSpec, state: TrainingState) -> None:
+def _export(out_dir: Path, agent: Agent, keep: KeptAgent, action_spec, cfg: TrainConfig, face: dict) -> None:
+    """``policy.pt``: the kept policy (the last agent, or ``train.keep``'s) behind its declared face."""
+    agent.export(out_dir / "policy.pt", action_spec=action_spec, agent_dt=cfg.agent.dt, actor=keep.actor(agent.actor),
+                 obs_loc=face["loc"], obs_scale=face["scale"], **_declared(face))
+
+
+def _write_stage_json(out_dir: Path, stage: StageSpec, state: TrainingState, keep: KeptAgent) -> None:
     counters = {k: v for k, v in state.state_dict().items() if k != "returns"}
     atomic_write_json(out_dir / "stage.json", {"stage": stage.name, "grade": OmegaConf.to_container(
-        OmegaConf.structured(stage.grade)), **counters})
+        OmegaConf.structured(stage.grade)), **counters, **keep.summary()})
 
 
 def _discard_unsaved_start(out_dir: Path) -> None:
@@ -472,10 +567,11 @@ def _discard_unsaved_start(out_dir: Path) -> None:
                     ", ".join(p.name for p in stale))
 
 
-def _result(out_dir: Path, state: TrainingState) -> StageResult:
+def _result(out_dir: Path, state: TrainingState, keep: KeptAgent) -> StageResult:
     return StageResult(out_dir=out_dir, episodes=state.episodes, frames=state.frames, updates=state.updates,
                        wall_s=state.wall_s, promoted=state.promoted, reason=state.reason,
-                       returns=list(state.returns), validation=dict(state.validation))
+                       returns=list(state.returns), validation=dict(state.validation),
+                       kept_episode=keep.episode if keep.active else None)
 
 
 def _rounds(episodes: int, num_envs: int) -> int:
