@@ -128,7 +128,8 @@ def test_an_unknown_or_misplaced_obs_or_action_key_is_refused_and_nothing_writte
 
 
 @pytest.mark.parametrize(("override", "message"), [
-    (["obs=history", "obs.k=0"], r"obs.k must be a whole number >= 1"),
+    # the ranges table (config/ranges.py) refuses it first: "obs.k must be >= 1 (past (y, u) pairs) or null"
+    (["obs=history", "obs.k=0"], r"obs\.k must be >= 1 \(past \(y, u\) pairs\)"),
     (["action=incremental", "action.delta_max=0"], r"action.delta_max must be > 0"),
     (["action=residual_pi", "action.tau_c=-5"], r"action.tau_c must be > 0 s"),
     (["curriculum=graded", "action=residual_pi", "action.tau_c=null", "plant.L=0"], r"action.tau_c must be > 0 s"),
