@@ -61,7 +61,9 @@ def test_frontier_step_runs_what_is_missing_skips_the_rest_and_refuses_a_newer_p
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.jit.script(ScriptedPolicy()).save(str(policy))
     hour_ago = time.time() - 3600
-    os.utime(policy, (hour_ago, hour_ago))  # trained before the fixture's results
+    os.utime(policy, (hour_ago, hour_ago))  # trained before the fixture's results ...
+    for p in (repro / "frontier").rglob("*"):  # ... which are now, whenever the checkout was made
+        os.utime(p)
     for done in ("eval", "stability"):
         (repro / done / ".done").touch()
     shutil.rmtree(repro / "frontier" / "expt5_arbitrary")
