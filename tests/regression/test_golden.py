@@ -43,15 +43,16 @@ def _episodes(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(fh)]
 
 
-def _check(name: str, value) -> None:
+def _moved(name: str, value) -> str:
+    """How ``value`` differs from the reference ``name`` ("" if it does not; regenerates it under REGEN)."""
     path = GOLDEN / name
     if REGEN:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(value, indent=1, sort_keys=True) + "\n")
-        return
+        return ""
     assert path.is_file(), f"no reference {path}; generate it with VALVE_REGEN_GOLDEN=1"
     expected = json.loads(path.read_text())
-    assert value == expected, f"{name} moved (first difference: {_first_difference(expected, value)})"
+    return "" if value == expected else f"{name} moved (first difference: {_first_difference(expected, value)})"
 
 
 def _first_difference(a, b, where="") -> str:
@@ -71,12 +72,12 @@ def _first_difference(a, b, where="") -> str:
 def test_200_episode_training_and_its_evaluation_are_unchanged(tmp_path):
     run_dir = tmp_path / "train"
     _run(["valve_torchrl.train", "grade=I_1", "train.episodes=200", *QUIET, f"hydra.run.dir={run_dir}"])
-    _check("train_I_1_200ep_metrics.json", _episodes(run_dir / "metrics.csv"))
+    assert not (moved := _moved("train_I_1_200ep_metrics.json", _episodes(run_dir / "metrics.csv"))), moved
     for expt in ("expt1_constant", "expt2_benchmark", "expt5_arbitrary"):
         out = tmp_path / expt
         _run(["valve_torchrl.evaluate", f"experiment={expt}", "controllers=[pid,ddpg,capaci]",
               f"policy={run_dir / 'policy.pt'}", "figures=false", f"hydra.run.dir={out}"])
-        _check(f"eval_{expt}_metrics.json", json.loads((out / "metrics.json").read_text()))
+        assert not (moved := _moved(f"eval_{expt}_metrics.json", json.loads((out / "metrics.json").read_text()))), moved
 
 
 def test_short_graded_curriculum_is_unchanged(tmp_path):
@@ -84,4 +85,4 @@ def test_short_graded_curriculum_is_unchanged(tmp_path):
     _run(["valve_torchrl.train", "curriculum=graded", "curriculum.budget_scale=0.03", *QUIET,
           f"hydra.run.dir={run_dir}"])
     stages = sorted((run_dir / "stages").iterdir())
-    _check("train_graded_0p03_metrics.json", {s.name: _episodes(s / "metrics.csv") for s in stages})
+    assert not (moved := _moved("train_graded_0p03_metrics.json", {s.name: _episodes(s / "metrics.csv") for s in stages})), moved

@@ -52,14 +52,15 @@ def test_no_import_cycle(graph):
     # A package imports its own submodules' parents implicitly; only module-to-module edges count.
     state: dict[str, int] = {}
     stack: list[str] = []
+    cycles: list[str] = []
 
     def visit(m):
         state[m] = 1
         stack.append(m)
         for d in g.get(m, ()):
             if state.get(d) == 1:
-                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(d):] + [d]))
-            if d not in state:
+                cycles.append(" -> ".join(stack[stack.index(d):] + [d]))
+            elif d not in state:
                 visit(d)
         stack.pop()
         state[m] = 2
@@ -67,6 +68,7 @@ def test_no_import_cycle(graph):
     for m in sorted(g):
         if m not in state:
             visit(m)
+    assert not cycles, "import cycles: " + "; ".join(cycles)
 
 
 def test_analysis_is_pure(graph):
