@@ -1,0 +1,11 @@
+# @package _global_
+# Issue 14 ablation: each item of the author's code alone on top of paper_text (reading=author_<item>),
+# graded curriculum, 3 seeds. Item 8 (the schedule, reading=author_schedule) costs about 20x and is
+# run on its own (make study-reading). README "Two readings of the paper".
+defaults:
+  - override /curriculum: graded
+hydra:
+  sweeper:
+    params:
+      reading: author_head,author_valve,author_reset,author_stop,author_exploration,author_keep,author_obs_norm
+      seed: 0,1,2

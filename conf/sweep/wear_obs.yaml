@@ -1,0 +1,10 @@
+# @package _global_
+# Issue 15 screen: each observation with DDPG (paper = the reference at the same budget), graded
+# curriculum, 3 seeds. make study-wear runs every wear_* sweep and its table (README "Wear-aware RL").
+defaults:
+  - override /curriculum: graded
+hydra:
+  sweeper:
+    params:
+      obs: paper,prev_command,valve_position,history
+      seed: 0,1,2
