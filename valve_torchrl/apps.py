@@ -75,9 +75,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     """Errors whose message is the whole story for a user: bad input, named by key or path."""
     from omegaconf.errors import OmegaConfBaseException
 
+    from valve_torchrl.checkpoint import CheckpointError
     from valve_torchrl.config import ConfigError
     from valve_torchrl.controllers.policy import PolicyError
-    from valve_torchrl.training.checkpoint import CheckpointError
 
     return ConfigError, RunDirError, CheckpointError, PolicyError, FileNotFoundError, OmegaConfBaseException
 

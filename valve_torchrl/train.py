@@ -63,10 +63,21 @@ def main(cfg: DictConfig) -> float:
     if plan.agents:  # N agents in one process, each agent's directory a run with its own .hydra/
         from valve_torchrl.training.agents import run_agents
 
-        summary = run_agents(plan, out_dir, on_agent_dir=partial(write_agent_provenance, cfg, plan))
-    else:
-        summary = run_training(plan, out_dir)  # a failed multirun job's error.txt: apps.RunGuard
+        summary = run_agents(plan, out_dir, on_agent_dir=partial(write_agent_provenance, cfg, plan),
+                             plot_curves=plot_learning_curves)
+    else:  # a failed multirun job's error.txt: apps.RunGuard
+        summary = run_training(plan, out_dir, plot_curves=plot_learning_curves)
     return summary["objective"]["value"]
+
+
+def plot_learning_curves(metrics_csvs, out_png: Path, title: str) -> None:
+    """A curriculum's ``learning_curves.png`` (``training.curriculum.CurvesPlotter``).
+
+    Imported here, when a curriculum ends, so that a single stage's job never loads matplotlib.
+    """
+    from valve_torchrl.reporting.figures import plot_learning_curves as plot
+
+    plot(metrics_csvs, out_png, title=title)
 
 
 def write_agent_provenance(cfg: DictConfig, plan, index: int, agent_dir: Path) -> None:

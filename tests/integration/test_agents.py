@@ -15,10 +15,10 @@ import pytest
 import torch
 import yaml
 
+from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.config import ConfigError
 from valve_torchrl.reporting.results import find_jobs, find_training_runs
 from valve_torchrl.training.agents import run_agents
-from valve_torchrl.training.checkpoint import load_checkpoint
 from valve_torchrl.training.curriculum import run_training as run_one
 
 

@@ -3,8 +3,9 @@
 import pytest
 import torch
 
+from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.config import ConfigError
-from valve_torchrl.training.checkpoint import load_checkpoint
+from valve_torchrl.train import plot_learning_curves
 from valve_torchrl.training.curriculum import run_training
 from valve_torchrl.training.stage import _promotion
 
@@ -19,13 +20,17 @@ class Interrupt(Exception):
 
 def test_two_stages_chain_their_checkpoints(app_cfg, tmp_path):
     starts = []
+    drawn = []
     run_training(app_cfg("train", TWO), tmp_path,
-                 on_start=lambda loss: starts.append({k: v.clone() for k, v in loss.state_dict().items()}))
+                 on_start=lambda loss: starts.append({k: v.clone() for k, v in loss.state_dict().items()}),
+                 plot_curves=lambda csvs, png, title: drawn.append((list(csvs), png, title)) or plot_learning_curves(csvs, png, title))
     s1, s2 = tmp_path / "stages" / "01_I_1", tmp_path / "stages" / "02_II"
     for d in (s1, s2):
         assert (d / "checkpoint.pt").is_file() and (d / "policy.pt").is_file() and (d / "metrics.csv").is_file()
     assert (tmp_path / "policy.pt").read_bytes() == (s2 / "policy.pt").read_bytes()
-    assert (tmp_path / "learning_curves.png").is_file()
+    # The train app's plotter got both stages' logs, and drew the figure beside training.json.
+    assert drawn == [([s1 / "metrics.csv", s2 / "metrics.csv"], tmp_path / "learning_curves.png", "graded, seed 0")]
+    assert (tmp_path / "learning_curves.png").stat().st_size > 0
     end1 = load_checkpoint(s1 / "checkpoint.pt")
     for k, v in end1["loss"].items():  # stage 2 starts where stage 1 ended, targets included
         assert torch.equal(starts[1][k], v), k

@@ -10,6 +10,7 @@ import math
 import torch
 
 from valve_torchrl.agents.rebuild import load_checkpoint_policy
+from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.controllers.policy import (
     EulerPolicyController,
     declared,
@@ -17,7 +18,6 @@ from valve_torchrl.controllers.policy import (
     policy_controller,
 )
 from valve_torchrl.evaluation import run_evaluation
-from valve_torchrl.training.checkpoint import load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
 TINY = ["grade=I_1", "train.episodes=4", "env.num_envs=2", "agent.compile=false", "train.progress=false",

@@ -13,10 +13,10 @@ import pytest
 import torch
 
 from valve_torchrl.agents.rebuild import load_checkpoint_policy
+from valve_torchrl.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.config import ConfigError
 from valve_torchrl.controllers.policy import declared, load_policy
 from valve_torchrl.evaluation import run_evaluation
-from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
 # One env, one update per step: 150 updates an episode, so a few episodes and the eager update.

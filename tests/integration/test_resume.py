@@ -16,9 +16,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.config import ConfigError
 from valve_torchrl.io import RunDirError
-from valve_torchrl.training.checkpoint import load_checkpoint
+from valve_torchrl.train import plot_learning_curves
 from valve_torchrl.training.curriculum import run_training
 
 TINY = ["grade=I_1", "env.num_envs=10", "agent.compile=false", "train.progress=false", "train.validate_every=10",
@@ -172,7 +173,7 @@ def test_scalars_logged_after_the_checkpoint_are_not_logged_twice(app_cfg, tmp_p
 
 
 # ----------------------------------------------------------------------- kills anywhere
-def test_a_kill_between_the_final_checkpoint_and_the_export_resumes(app_cfg, tmp_path, monkeypatch):
+def test_a_kill_between_the_final_checkpoint_and_the_export_resumes(app_cfg, tmp_path):
     """Stage 1 killed after its final checkpoint (no policy.pt, no stage.json), then the run killed
     before its top-level files: each resume goes on and ends as the uninterrupted run."""
     run_training(app_cfg("train", TWO), tmp_path / "whole")
@@ -182,17 +183,13 @@ def test_a_kill_between_the_final_checkpoint_and_the_export_resumes(app_cfg, tmp
     s1 = killed / "stages" / "01_I_1"
     assert (s1 / "checkpoint.pt").is_file() and not (s1 / "policy.pt").exists() and not (s1 / "stage.json").exists()
 
-    import valve_torchrl.reporting.figures as figures
-
-    def no_curves(*a, **k):
+    def killed_while_drawing(*a):
         raise Interrupt
 
-    monkeypatch.setattr(figures, "plot_learning_curves", no_curves)
     with pytest.raises(Interrupt):  # stage 1 re-exported, stage 2 trained, then killed before the top-level files
-        run_training(app_cfg("train", [*TWO, "resume=true"]), killed)
+        run_training(app_cfg("train", [*TWO, "resume=true"]), killed, plot_curves=killed_while_drawing)
     assert (s1 / "policy.pt").is_file() and not (killed / "policy.pt").exists()
-    monkeypatch.undo()
-    run_training(app_cfg("train", [*TWO, "resume=true"]), killed)
+    run_training(app_cfg("train", [*TWO, "resume=true"]), killed, plot_curves=plot_learning_curves)
     for stage in ("01_I_1", "02_II"):
         w, k = tmp_path / "whole" / "stages" / stage, killed / "stages" / stage
         same_params(w / "checkpoint.pt", k / "checkpoint.pt")

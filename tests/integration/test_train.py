@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint
+from valve_torchrl.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
 TINY = ["grade=I_1", "train.episodes=20", "env.num_envs=10", "agent.compile=false", "train.progress=false",

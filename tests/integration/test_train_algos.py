@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from valve_torchrl.agents.rebuild import load_checkpoint_policy
+from valve_torchrl.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.config import ConfigError
 from valve_torchrl.controllers.policy import declared, load_policy
-from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
 # Short episodes (30 steps, 3 collector batches of 10 envs x 10 steps) keep each run to a second or

@@ -10,9 +10,9 @@ import math
 import pytest
 import torch
 
+from valve_torchrl.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.controllers.policy import load_policy
 from valve_torchrl.evaluation import run_evaluation
-from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
 TINY = ["grade=I_1", "train.episodes=4", "env.num_envs=2", "agent.compile=false", "train.progress=false",

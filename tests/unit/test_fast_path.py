@@ -19,8 +19,8 @@ from torchrl.objectives import SoftUpdate
 from valve_torchrl.agents.builder import DDPG_KEYS, Agent, make_update
 from valve_torchrl.agents.ddpg import make_actor, make_critic, make_loss
 from valve_torchrl.agents.fast_path import TESTED_TORCH, FusedSoftUpdate, fast_path_enabled
+from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.envs.valve_env import ValveEnv
-from valve_torchrl.training.checkpoint import load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 from valve_torchrl.training.replay import replay_updates
 

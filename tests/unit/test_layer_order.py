@@ -1,8 +1,7 @@
 """The package's layers import downward only (module-level imports).
 
 plant -> config -> controllers/envs -> agents -> training -> analysis -> reporting -> the apps'
-run modules -> apps. A lazy import inside a function is not checked here (the few that reach up
-say why where they are); ``test_layers.py`` checks that no import, lazy or not, closes a cycle.
+run modules -> apps. A lazy import inside a function is checked by :func:`test_no_lazy_import_reaches_up`; ``test_layers.py`` checks that no import, lazy or not, closes a cycle.
 """
 
 import ast
@@ -12,7 +11,7 @@ import valve_torchrl
 
 PACKAGE = Path(valve_torchrl.__file__).parent
 LAYERS = [  # lowest first; a module may import its own layer and those below
-    ("registry", "io", "plant", "paper", "formatting"),
+    ("registry", "io", "checkpoint", "plant", "paper", "formatting"),
     ("config",),
     ("controllers", "envs", "simulation"),
     ("agents",),
@@ -22,9 +21,16 @@ LAYERS = [  # lowest first; a module may import its own layer and those below
     ("stability_run", "frontier_evaluation"),  # the apps' library functions that also draw figures
     ("entry", "apps", "train", "evaluate", "stability", "report", "frontier"),
 ]
-# Known upward edges, each to be removed when its module moves: the checkpoint format lives under
-# training/ but the policy rebuild (agents) reads it too.
-KNOWN_UPWARD = [("agents.rebuild", "training.checkpoint")]
+# Known upward edges, each to be removed when its module moves (none left: the checkpoint format
+# moved from training/ to the base layer, which the policy rebuild in agents/ reads).
+KNOWN_UPWARD: list[tuple[str, str]] = []
+# Lazy (in-function) imports that reach up, each for a reason written where it is: the evaluation
+# draws its figures when figures=true (matplotlib only then), and a checkpoint given as policy=
+# is rebuilt by the agents layer, the one that knows the actor from the checkpoint's signature.
+KNOWN_LAZY_UPWARD = [
+    ("controllers.policy", "agents.rebuild"),
+    ("evaluation", "reporting.figures"),
+]
 
 
 def _modules() -> dict[str, Path]:
@@ -35,7 +41,8 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:
+def _imports(mods: dict[str, Path], lazy: bool = False) -> dict[str, set[str]]:
+    """Module -> the package modules it imports: at module level, or (``lazy``) inside functions."""
     def resolve(target: str) -> str | None:
         while target and target not in mods:
             target = target.rpartition(".")[0]
@@ -44,7 +51,10 @@ def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:
     graph = {}
     for name, path in mods.items():
         deps = set()
-        for node in ast.parse(path.read_text()).body:
+        tree = ast.parse(path.read_text())
+        nodes = ([n for f in ast.walk(tree) if isinstance(f, ast.FunctionDef | ast.AsyncFunctionDef)
+                  for n in ast.walk(f)] if lazy else tree.body)
+        for node in nodes:
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("valve_torchrl."):
                 base = node.module.removeprefix("valve_torchrl.")
                 for alias in node.names:
@@ -66,3 +76,10 @@ def test_modules_import_downward_only():
     assert "training.stage" in graph and "config" in graph["training.stage"]  # the graph is read
     upward = sorted((m, d) for m, deps in graph.items() if m for d in deps if _layer(d) > _layer(m))
     assert upward == KNOWN_UPWARD
+
+
+def test_no_lazy_import_reaches_up():
+    graph = _imports(_modules(), lazy=True)
+    assert "reporting.figures" in graph["evaluation"]  # the lazy imports are read
+    upward = sorted({(m, d) for m, deps in graph.items() if m for d in deps if _layer(d) > _layer(m)})
+    assert upward == KNOWN_LAZY_UPWARD

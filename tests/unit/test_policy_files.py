@@ -17,9 +17,9 @@ from torchrl.data import Bounded
 
 from valve_torchrl.agents.ddpg import make_actor
 from valve_torchrl.agents.export import export_policy
+from valve_torchrl.checkpoint import FORMAT_VERSION, CheckpointError, load_checkpoint
 from valve_torchrl.controllers.policy import MissingPolicyError, PolicyError, load_policy
 from valve_torchrl.evaluation import run_evaluation
-from valve_torchrl.training.checkpoint import FORMAT_VERSION, CheckpointError, load_checkpoint
 from valve_torchrl.training.curriculum import run_training
 
 TINY = ["grade=I_1", "train.episodes=4", "env.num_envs=2", "agent.compile=false", "train.progress=false",

@@ -25,9 +25,9 @@ from torchrl.data import Bounded, Unbounded
 
 from valve_torchrl.agents.builder import ACTORS
 from valve_torchrl.agents.export import ExportedPolicy, export_face, exported_module
+from valve_torchrl.checkpoint import CheckpointError, load_checkpoint, require_keys
 from valve_torchrl.config import ActorConfig
 from valve_torchrl.controllers.policy_io import PolicyIO
-from valve_torchrl.training.checkpoint import CheckpointError, load_checkpoint, require_keys
 
 __all__ = ["ACTOR_SIGNATURE_KEYS", "actor_from_signature", "load_checkpoint_policy", "policy_from_checkpoint"]
 
@@ -56,7 +56,7 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     Parameters
     ----------
     state : dict
-        What :func:`valve_torchrl.training.checkpoint.load_checkpoint` returned.
+        What :func:`valve_torchrl.checkpoint.load_checkpoint` returned.
     path : str or Path
         Named in error messages.
 

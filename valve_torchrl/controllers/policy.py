@@ -84,7 +84,7 @@ def load_policy(path: str | Path | None) -> torch.nn.Module:
         An unreadable TorchScript file, a policy whose declared observation or action is unknown
         or inconsistent, or whose input or output shape does not fit the loop (the message names
         the file and both shapes).
-    valve_torchrl.training.checkpoint.CheckpointError
+    valve_torchrl.checkpoint.CheckpointError
         A checkpoint that is corrupt or carries no usable signature.
     """
     if path is None:

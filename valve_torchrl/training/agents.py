@@ -68,6 +68,7 @@ from valve_torchrl.envs.agents_env import make_agents_env
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.simulation import make_disturbances
 from valve_torchrl.training.curriculum import (
+    CurvesPlotter,
     _started,
     finish_run,
     new_summary,
@@ -122,7 +123,8 @@ RUN_FILES = (AGENTS_FILE,)
 # ---------------------------------------------------------------------------- the run
 def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | None = None,
                on_start: Callable | None = None,
-               on_agent_dir: Callable[[int, Path], None] | None = None) -> dict[str, Any]:
+               on_agent_dir: Callable[[int, Path], None] | None = None,
+               plot_curves: CurvesPlotter | None = None) -> dict[str, Any]:
     """Train the agents of ``plan`` together into ``out_dir`` (see the module doc); the summary.
 
     Parameters
@@ -134,6 +136,8 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     on_agent_dir : callable, optional
         ``(index, directory)`` of each agent once its directory may be written (the train app
         writes each agent's ``.hydra/`` provenance there).
+    plot_curves : callable, optional
+        Draws each agent's ``learning_curves.png`` (``training.curriculum.finish_run``).
 
     Returns
     -------
@@ -181,7 +185,7 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         for summary, st, res in zip(summaries, stage_k, results, strict=True):
             summary["stages"].append(stage_summary(st, res))
         prev = [d / "checkpoint.pt" for d in dirs_k]
-    done = [finish_run(d, run.plan.cfg, s, summary, t0)
+    done = [finish_run(d, run.plan.cfg, s, summary, t0, plot_curves)
             for d, run, s, summary in zip(dirs, runs, stages, summaries, strict=True)]
     wall = time.perf_counter() - t0
     for entry, d in zip(listing["agents"], done, strict=True):

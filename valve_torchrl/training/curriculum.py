@@ -27,6 +27,7 @@ import importlib
 import logging
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +49,11 @@ from valve_torchrl.training.stage import STAGE_FILES, StageResult, StageSpec, tr
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TrainPlan", "check_options", "finish_run", "new_summary", "plan_stages", "run_training",
+__all__ = ["CurvesPlotter", "TrainPlan", "check_options", "finish_run", "new_summary", "plan_stages", "run_training",
            "stage_dir_of", "stage_summary"]
+
+#: ``(metrics_csvs, out_png, title)``: draws a curriculum's learning curves (the train app's figure).
+CurvesPlotter = Callable[[Sequence[Path], Path, str], None]
 
 
 def check_options(cfg: TrainConfig) -> None:
@@ -114,10 +118,12 @@ def _final_return(returns: list[float], window: int) -> float:
     return sum(tail) / len(tail) if tail else math.nan
 
 
-def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=None) -> dict[str, Any]:
+def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=None,
+                 plot_curves: CurvesPlotter | None = None) -> dict[str, Any]:
     """Train the planned stage or curriculum into ``out_dir``; returns the summary.
 
     ``on_round`` and ``on_start`` are passed to every ``train_stage`` (instrumentation, tests).
+    ``plot_curves`` draws a curriculum's ``learning_curves.png`` (see :func:`finish_run`).
     """
     if plan.agents:  # training.agents builds on this module: it cannot be called from here
         raise ValueError("a plan of several agents (train.agents, train.axes) trains through "
@@ -144,7 +150,7 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
         )
         summary["stages"].append(stage_summary(stage, res))
         prev_ckpt = stage_dir / "checkpoint.pt"
-    return finish_run(out_dir, typed, stages, summary, t0)
+    return finish_run(out_dir, typed, stages, summary, t0, plot_curves)
 
 
 def new_summary(typed: TrainConfig) -> dict[str, Any]:
@@ -167,14 +173,18 @@ def stage_summary(stage: StageSpec, res: StageResult) -> dict[str, Any]:
 
 
 def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summary: dict[str, Any],
-               t0: float) -> dict[str, Any]:
-    """A curriculum's learning curves, then ``training.json``, then its final ``policy.pt``; the summary."""
-    single = typed.curriculum.stages is None
-    if not single:
-        from valve_torchrl.reporting.figures import plot_learning_curves
+               t0: float, plot_curves: CurvesPlotter | None = None) -> dict[str, Any]:
+    """A curriculum's learning curves, then ``training.json``, then its final ``policy.pt``; the summary.
 
-        plot_learning_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
-                             out_dir / "learning_curves.png", title=f"{typed.curriculum.name}, seed {typed.seed}")
+    ``plot_curves(metrics_csvs, out_png, title)`` draws the learning curves (the train app passes
+    ``reporting.figures.plot_learning_curves``: figures belong to the layers above training); None
+    draws none. It runs before ``training.json`` is written, so a run killed while drawing resumes
+    and draws them.
+    """
+    single = typed.curriculum.stages is None
+    if not single and plot_curves is not None:
+        plot_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
+                             out_dir / "learning_curves.png", f"{typed.curriculum.name}, seed {typed.seed}")
     last = summary["stages"][-1]
     # The objective of a hyperparameter search (lower is better): the final policy's IAE on the
     # fixed validation step of the last stage's plant

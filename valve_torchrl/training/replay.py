@@ -26,7 +26,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 
-from valve_torchrl.training.checkpoint import CheckpointError
+from valve_torchrl.checkpoint import CheckpointError
 
 __all__ = ["dump_replay", "load_replay", "make_replay_buffer", "prioritized", "replay_updates", "update_options"]
 

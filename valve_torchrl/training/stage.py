@@ -38,6 +38,7 @@ from torchrl.data import Unbounded
 from valve_torchrl.agents.builder import Agent, make_agent, make_update
 from valve_torchrl.agents.export import export_face, exported_module
 from valve_torchrl.agents.fast_path import fast_path_enabled
+from valve_torchrl.checkpoint import check_signature, load_checkpoint, save_checkpoint
 from valve_torchrl.config import GradeConfig, TrainConfig
 from valve_torchrl.controllers.policy import policy_controller
 from valve_torchrl.controllers.policy_io import LEGACY_SIGNATURE, PolicyIO, policy_io
@@ -45,7 +46,6 @@ from valve_torchrl.envs.transforms import make_env, observation_affine
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
 from valve_torchrl.simulation import make_disturbances, make_plant, resolve_device, simulate
-from valve_torchrl.training.checkpoint import check_signature, load_checkpoint, save_checkpoint
 from valve_torchrl.training.keep import KeptAgent
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.replay import (
