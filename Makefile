@@ -45,8 +45,12 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP) ## Create .venv and install the package (torch 2.13.0 first)
 
+# The fast suite runs on TEST_WORKERS pytest-xdist workers (CI's machine has 2 cores), each test
+# file on one worker (its module fixtures built once), one OpenMP thread per worker (two threads
+# per worker on 2 cores spin-wait against each other). TEST_WORKERS=0: one process, as before.
+TEST_WORKERS ?= 2
 test: $(STAMP) ## Fast test suite (what CI runs)
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 test-all: $(STAMP) ## Fast and slow (end-to-end) tests
 	$(BIN)/python -m pytest -q -m "slow or not slow"
