@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 2
 .DEFAULT_GOAL := help
 .PHONY: help venv test test-all lint bench clean train curriculum sweeps tune tune-accept \
         reproduce reproduce-quick reproduce-seeds reproduce-train reproduce-eval reproduce-stability \
-        reproduce-frontier reproduce-report reproduce-seeds-frontier
+        reproduce-frontier reproduce-report reproduce-seeds-frontier studies
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
@@ -184,6 +184,72 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 	done; \
 	test -z "$$todo" || $(BIN)/python -m valve_torchrl.frontier -m experiment=$${todo%,} "policies=[$${policies%,}]" \
 	  $(SEEDS_EVAL_ARGS) $(FRONTIER_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/frontier 'hydra.sweep.subdir=$${experiment}'
+
+# The studies (issues 14 and 15, README "Studies"): a study is a list of sweep files of conf/sweep/,
+# each trained into $(STUDY_DIR)/train/<sweep>/ (one Hydra multirun; STUDY_JOBS joblib workers, one
+# torch thread each), then every finished policy evaluated on STUDY_EXPERIMENTS under its own valve
+# model and, for the author's unclipped valve, also clipped (study-eval-X), the PI front once per
+# valve model (study-frontier-X), and the aggregate, its tables and figures (study-report-X). Arms
+# are the jobs' overrides minus the seed. Every step skips what is already there: run it again to
+# continue a killed study. BUDGET is curriculum.budget_scale (1.0, the full budget, by default).
+STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_confirm
+STUDY_SWEEPS_reading := reading_author reading_ablation
+STUDY_ROOT ?= runs
+STUDY_DIR = $(STUDY_ROOT)/study-$*
+STUDY_JOBS ?= 2
+STUDY_EXPERIMENTS := expt1_constant,expt2_benchmark,expt5_arbitrary
+STUDY_EVAL_ARGS ?=
+# The seeds study's fronts are the clipped valve's at the default settings: the frontier step copies
+# one instead of recomputing it when its PID equals the study's PID evaluation (the same experiment).
+FRONT_FROM ?= $(SEEDS_DIR)/frontier
+FRONT_FROM_VALVE := clipped
+# The author's unclipped valve bounds no command, so a PI above the loop's ultimate gain (Kp about 26
+# on the nominal FOPTD) diverges (NaN) instead of limit-cycling between the end stops: that valve's
+# front is the stable part of the default grid, Kp up to 20 (32 log-spaced gains, Ki as the default).
+FRONT_ARGS_unclipped := frontier.grid.Kp=$${geomspace:0.02,20,32}
+STUDY_RESULTS = $(BIN)/python -m valve_torchrl.reporting.results
+STUDY_TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(STUDY_DIR) --step
+
+studies: ## List the studies and their sweeps (run one with make study-<name>)
+	@$(foreach s,wear reading,printf "  study-%-10s %s\n" $(s) "$(STUDY_SWEEPS_$(s))";)
+
+study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): train, evaluate, fronts, aggregate [BUDGET=1.0]
+	@test -n "$(STUDY_SWEEPS_$*)" || { echo "study-$*: no such study (make studies lists them)"; exit 2; }
+	for s in $(STUDY_SWEEPS_$*); do \
+	  $(STUDY_TIMED) train_$$s -- $(BIN)/python -m valve_torchrl.train -m sweep=$$s curriculum.budget_scale=$(BUDGET) \
+	    resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS) \
+	    hydra.sweep.dir=$(STUDY_DIR)/train/$$s || exit 1; \
+	done
+	$(STUDY_TIMED) evaluate -- $(MAKE) --no-print-directory study-eval-$*
+	$(STUDY_TIMED) frontier -- $(MAKE) --no-print-directory study-frontier-$*
+	$(STUDY_TIMED) aggregate -- $(MAKE) --no-print-directory study-report-$*
+
+study-eval-%: $(STAMP) ## Study step 2: every finished policy (and the PID) on STUDY_EXPERIMENTS, per valve model
+	set -o pipefail; set -f; $(STUDY_RESULTS) study-evaluations $(STUDY_DIR) | \
+	while IFS=$$'\t' read -r dir overrides; do \
+	  $(BIN)/python -m valve_torchrl.evaluate -m experiment=$(STUDY_EXPERIMENTS) $$overrides figures=false resume=true \
+	    $(STUDY_EVAL_ARGS) hydra.sweep.dir=$$dir 'hydra.sweep.subdir=$${experiment}' </dev/null || exit 1; \
+	done
+
+study-frontier-%: $(STAMP) ## Study step 3 (after study-eval-X): the PI front of each experiment once per valve model (reused from FRONT_FROM where equal)
+	set -o pipefail; set -f; $(STUDY_RESULTS) study-valves $(STUDY_DIR) | \
+	while IFS=$$'\t' read -r valve keys; do \
+	  case $$valve in unclipped) extra='$(FRONT_ARGS_unclipped)';; *) extra=;; esac; \
+	  todo=; for e in $(subst $(comma), ,$(STUDY_EXPERIMENTS)); do d=$(STUDY_DIR)/frontier/$$valve/$$e; \
+	    test -f $$d/frontier.json && continue; \
+	    if test $$valve = $(FRONT_FROM_VALVE) && test -f $(FRONT_FROM)/$$e/frontier.json && \
+	      $(STUDY_RESULTS) front-matches $(FRONT_FROM)/$$e/frontier.json $(STUDY_DIR)/eval/pid/$$valve/$$e/metrics.json; then \
+	      mkdir -p $$d && cp $(FRONT_FROM)/$$e/frontier.json $(FRONT_FROM)/$$e/frontier.csv $$d/ && \
+	      echo "$$d: the front of $(FRONT_FROM)/$$e (its PID is the study's PID evaluation)"; \
+	    else todo=$$todo$$e,; $(call frontier_clear,$$d); fi; \
+	  done; \
+	  test -z "$$todo" || $(BIN)/python -m valve_torchrl.frontier -m experiment=$${todo%,} reading=paper_text $$keys $$extra \
+	    $(STUDY_EVAL_ARGS) $(FRONTIER_ARGS) hydra.sweep.dir=$(STUDY_DIR)/frontier/$$valve 'hydra.sweep.subdir=$${experiment}' \
+	    </dev/null || exit 1; \
+	done
+
+study-report-%: $(STAMP) ## Study step 4 (after study-frontier-X): the aggregate (aggregate.{json,md}, the front figures) from disk
+	$(BIN)/python -m valve_torchrl.report study_dir=$(STUDY_DIR) reproduce_dir=null
 
 clean: ## Remove caches (keeps .venv and runs/)
 	rm -rf .pytest_cache .ruff_cache build *.egg-info

@@ -2,6 +2,7 @@
 # python -m valve_torchrl.report seeds_dir=runs/reproduce-seeds    (the seeds aggregate first, embedded)
 # python -m valve_torchrl.report seeds_dir=runs/reproduce-seeds reproduce_dir=null   (the aggregate alone)
 # python -m valve_torchrl.report sweep_dir=runs/multirun/... reproduce_dir=null       (a sweep's table, plot)
+# python -m valve_torchrl.report study_dir=runs/study-wear reproduce_dir=null           (a study's aggregate)
 # The report runs nothing: the seeds aggregate reads the evaluations that `make reproduce-seeds`
 # leaves in <seeds_dir>/eval/. Schema: valve_torchrl.config.ReportConfig.
 defaults:
@@ -11,6 +12,7 @@ defaults:
 reproduce_dir: runs/reproduce   # null: no report, only the aggregate
 seeds_dir: null                 # a seeds study: its aggregate into <seeds_dir>/aggregate/
 sweep_dir: null                 # any train multirun: table and plot into <sweep_dir>/aggregate/
+study_dir: null                 # a study (make study-wear, study-reading): aggregate, tables, figures into <study_dir>/aggregate/
 out_md: null                    # null: <reproduce_dir>/report.md
 out_html: null                  # null: <reproduce_dir>/report.html
 experiments: null               # the aggregate's experiments; null: every one evaluated in <seeds_dir>/eval/
@@ -22,6 +24,6 @@ hydra:
       _target_: valve_torchrl.apps.RunGuard
       app: report
   run:
-    dir: ${first_set:${reproduce_dir},${seeds_dir},${sweep_dir}}/.report_logs/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${first_set:${reproduce_dir},${seeds_dir},${sweep_dir},${study_dir}}/.report_logs/${now:%Y-%m-%d_%H-%M-%S}
   job:
     chdir: false

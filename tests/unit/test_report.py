@@ -422,5 +422,5 @@ def test_run_report_builds_into_the_run(tmp_path):
     root = tmp_path / "r"
     shutil.copytree(FIXTURE, root)
     out = R.run_report(root)
-    assert out == {"sweep": None, "aggregate": None, "report": root / "report.md"}
+    assert out == {"sweep": None, "study": None, "aggregate": None, "report": root / "report.md"}
     assert (root / "report.html").is_file()

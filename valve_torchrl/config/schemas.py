@@ -564,6 +564,7 @@ class ReportConfig:
     reproduce_dir: str | None = "runs/reproduce"
     seeds_dir: str | None = None
     sweep_dir: str | None = None  # any train multirun: its table and plot into <sweep_dir>/aggregate/
+    study_dir: str | None = None  # a study (make study-<name>): its aggregate into <study_dir>/aggregate/
     out_md: str | None = None  # None: <reproduce_dir>/report.md
     out_html: str | None = None  # None: <reproduce_dir>/report.html
     experiments: list[str] | None = None  # the seeds aggregate's experiments; None: all on disk

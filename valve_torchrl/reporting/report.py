@@ -444,23 +444,30 @@ def build_report(reproduce_dir: str | Path, out_md: str | Path | None = None,
 
 def run_report(reproduce_dir: str | Path | None, seeds_dir: str | Path | None = None, *,
                out_md: str | Path | None = None, out_html: str | Path | None = None,
-               experiments: Sequence[str] | None = None, sweep_dir: str | Path | None = None) -> dict[str, Any]:
-    """The report app's work: a sweep's aggregate (if `sweep_dir`), the seeds aggregate (if
-    `seeds_dir`, from the evaluations on disk), then the report (if `reproduce_dir`).
+               experiments: Sequence[str] | None = None, sweep_dir: str | Path | None = None,
+               study_dir: str | Path | None = None) -> dict[str, Any]:
+    """The report app's work: a sweep's aggregate (if `sweep_dir`), a study's (if `study_dir`),
+    the seeds aggregate (if `seeds_dir`, from the evaluations on disk), then the report (if
+    `reproduce_dir`).
 
     Returns
     -------
     dict
-        ``{"sweep": path of sweep.md or None, "aggregate": path of aggregate.md or None,
-        "report": path of report.md or None}``.
+        ``{"sweep": path of sweep.md or None, "study": path of the study's aggregate.md or None,
+        "aggregate": path of aggregate.md or None, "report": path of report.md or None}``.
     """
-    if reproduce_dir is None and seeds_dir is None and sweep_dir is None:
-        raise ValueError("reproduce_dir, seeds_dir and sweep_dir are all null: set at least one")
+    if reproduce_dir is None and seeds_dir is None and sweep_dir is None and study_dir is None:
+        raise ValueError("reproduce_dir, seeds_dir, sweep_dir and study_dir are all null: set at least one")
     sweep_md = None
     if sweep_dir is not None:
         from valve_torchrl.reporting.sweep import run_sweep_aggregation
 
         sweep_md = run_sweep_aggregation(sweep_dir)["md"]
+    study_md = None
+    if study_dir is not None:
+        from valve_torchrl.reporting.study import write_study_aggregate
+
+        study_md = write_study_aggregate(study_dir)["md"]
     agg = None
     if seeds_dir is not None:
         agg = seeds_aggregate.write_seeds_aggregate(seeds_dir, experiments=list(experiments) if experiments else None)
@@ -472,4 +479,4 @@ def run_report(reproduce_dir: str | Path | None, seeds_dir: str | Path | None = 
             raise FileNotFoundError(f"reproduce_dir: {root} holds no train/, eval/ or stability/ "
                                     "results; run the reproduce pipeline first (or reproduce_dir=null)")
         report = build_report(reproduce_dir, out_md, out_html, aggregate_json=agg["json"] if agg else None)
-    return {"sweep": sweep_md, "aggregate": agg["md"] if agg else None, "report": report}
+    return {"sweep": sweep_md, "study": study_md, "aggregate": agg["md"] if agg else None, "report": report}

@@ -35,10 +35,12 @@ evaluation and stability runs with it.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import math
 import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +48,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from valve_torchrl.analysis import study as study_analysis
 from valve_torchrl.analysis.aggregate import PID, RL
 from valve_torchrl.analysis.findings import TRACES, trace_summary
 from valve_torchrl.analysis.front_comparison import EXPERIMENTS as FRONT_EXPERIMENTS
@@ -167,26 +170,90 @@ def load_results(reproduce_dir: str | Path) -> Results:
 # ----------------------------------------------------------------------- seeds study
 @dataclass(frozen=True)
 class TrainingRun:
-    """One finished training run of a seeds study."""
+    """One finished training run of a seeds study or of a study (:func:`load_study`).
 
-    arm: str  # training.json "curriculum": graded | direct | ...
+    ``arm`` is training.json's ``curriculum`` (graded | direct | ...) for a seeds study, and the
+    job's overrides minus the seed (:func:`job_arm`) for a study; ``key`` is what tells two arms
+    apart (the arm itself, or the hash of the job's resolved config minus the seed); ``rel`` is
+    the job's folder relative to the searched root (a study names its evaluations with it).
+    """
+
+    arm: str
     seed: int
     run_dir: Path
     policy: Path
+    key: str = ""
+    rel: str = ""
 
     @property
     def name(self) -> str:
-        """``<arm>_s<seed>``: the run's folder under the study's ``eval/`` and ``stability/``."""
+        """``<arm>_s<seed>``: the run's folder under the seeds study's ``eval/`` and ``stability/``."""
         return f"{self.arm}_s{self.seed}"
 
 
-def find_training_runs(root: str | Path) -> list[TrainingRun]:
+#: Overrides that say how a job ran, not what it computed: left out of a study's arm (and of its
+#: key). ``curriculum.budget_scale`` is left out of the arm's name only: the study reports it apart.
+RUN_KEYS = ("seed", "resume", "threads", "train.progress", "train.agents")
+_LABEL_SKIP = ("curriculum.budget_scale",)
+
+
+def job_overrides(run_dir: str | Path) -> dict[str, str]:
+    """A job's ``.hydra/overrides.yaml`` as ``{key: value}``, without ``hydra.*``/``hydra/...``
+    (how a job ran) and with ``+``/``~`` prefixes stripped; ``{}`` if the file is absent."""
+    path = Path(run_dir) / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return {}
+    out = {}
+    for item in yaml.safe_load(path.read_text()) or []:
+        key, _, value = str(item).partition("=")
+        key = key.lstrip("+~")
+        if not (key.startswith("hydra.") or key.startswith("hydra/")):
+            out[key] = value
+    return out
+
+
+def job_arm(run_dir: str | Path) -> tuple[str, str]:
+    """A study job's arm: ``(name, key)``.
+
+    The name is the job's overrides minus :data:`RUN_KEYS` (the seed among them) and the budget,
+    the sweep first (``"wear_combo: action=incremental"``: the sweep file's fixed keys are part
+    of the arm); ``"default"`` when nothing is left. The key is the sha1 of the job's resolved
+    ``.hydra/config.yaml`` minus :data:`RUN_KEYS`, so that two jobs that compute the same thing
+    are one arm however their command lines said it (a confirmation sweep's seeds join the screen's
+    arm), and two that differ are two arms even when their overrides read alike.
+
+    Raises
+    ------
+    FileNotFoundError
+        The job has no ``.hydra/config.yaml`` (not a Hydra job).
+    """
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / ".hydra" / "config.yaml"
+    if not cfg_path.is_file():
+        raise FileNotFoundError(f"{cfg_path}: no such file (a study's arm is read from each job's .hydra/)")
+    cfg = yaml.safe_load(cfg_path.read_text()) or {}
+    for key in RUN_KEYS:
+        head, _, leaf = key.rpartition(".")
+        node = cfg.get(head) if head else cfg
+        if isinstance(node, dict):
+            node.pop(leaf, None)
+    key = hashlib.sha1(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    ov = {k: v for k, v in job_overrides(run_dir).items() if k not in RUN_KEYS and k not in _LABEL_SKIP}
+    sweep = ov.pop("sweep", None)
+    words = " ".join(f"{k}={v}" for k, v in sorted(ov.items())) or "default"
+    return (f"{sweep}: {words}" if sweep else words), key
+
+
+def find_training_runs(root: str | Path, arm_by: str = "curriculum") -> list[TrainingRun]:
     """Every ``training.json`` under `root` that has a ``policy.pt`` beside it.
 
     Parameters
     ----------
     root : str or Path
         A Hydra multirun directory (``runs/reproduce-seeds/train/``) or any folder above runs.
+    arm_by : {"curriculum", "overrides"}
+        What names a run's arm: training.json's ``curriculum`` (the seeds study: graded, direct),
+        or the job's overrides minus the seed (:func:`job_arm`; a study of several sweeps).
 
     Returns
     -------
@@ -194,24 +261,45 @@ def find_training_runs(root: str | Path) -> list[TrainingRun]:
         Sorted by (arm, seed). A run without ``policy.pt`` (unfinished) is skipped, and so is a
         second run of the same (arm, seed); both are logged.
     """
+    if arm_by not in ("curriculum", "overrides"):
+        raise ValueError(f"arm_by: {arm_by!r}, expected 'curriculum' or 'overrides'")
+    root = Path(root)
     found: dict[tuple[str, int], TrainingRun] = {}
-    for path in sorted(Path(root).rglob("training.json")):
+    for path in sorted(root.rglob("training.json")):
         try:
             doc = json.loads(path.read_text())
-            arm, seed = str(doc["curriculum"]), int(doc["seed"])
-        except (OSError, ValueError, KeyError, TypeError) as err:
+            seed = int(doc["seed"])
+            if arm_by == "curriculum":
+                arm = key = str(doc["curriculum"])
+            else:
+                arm, key = job_arm(path.parent)
+        except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as err:
             log.warning("skipping %s: %s", path, err)
             continue
         policy = path.parent / "policy.pt"
         if not policy.is_file():
             log.warning("skipping %s: no policy.pt beside it (unfinished run?)", path)
             continue
-        if (arm, seed) in found:
+        if (key, seed) in found:
             log.warning("skipping %s: %s seed %d already found at %s", path, arm, seed,
-                        found[arm, seed].run_dir)
+                        found[key, seed].run_dir)
             continue
-        found[arm, seed] = TrainingRun(arm, seed, path.parent, policy)
-    return sorted(found.values(), key=lambda r: (r.arm, r.seed))
+        found[key, seed] = TrainingRun(arm, seed, path.parent, policy, key=key,
+                                       rel=path.parent.relative_to(root).as_posix())
+    runs = list(found.values())
+    if arm_by == "overrides":
+        # One name per key: the name of its first job (the lowest seed, then the path), so that the
+        # seeds of a confirmation sweep carry the screen's name.
+        first: dict[str, str] = {}
+        for r in sorted(runs, key=lambda r: (r.seed, r.rel)):
+            first.setdefault(r.key, r.arm)
+        taken: dict[str, str] = {}
+        for k, name in sorted(first.items(), key=lambda kv: kv[1]):
+            if name in taken.values():  # same words, another config (cannot happen within one conf/)
+                name = f"{name} [{k[:6]}]"
+            taken[k] = name
+        runs = [TrainingRun(taken[r.key], r.seed, r.run_dir, r.policy, r.key, r.rel) for r in runs]
+    return sorted(runs, key=lambda r: (r.arm, r.seed))
 
 
 def _stability_margins(doc: dict) -> dict[str, Any]:
@@ -308,6 +396,144 @@ def load_seeds_study(seeds_dir: str | Path, experiments: list[str] | None = None
             "missing": missing, "fronts": load_fronts(seeds_dir / "frontier", experiments)}
 
 
+# ----------------------------------------------------------------------------- study
+def _run_config(run: TrainingRun) -> dict[str, Any]:
+    """What a study needs of a run's resolved ``.hydra/config.yaml``."""
+    path = run.run_dir / ".hydra" / "config.yaml"
+    cfg = yaml.safe_load(path.read_text()) or {}
+    try:
+        valve, reward, curriculum = cfg["valve"], cfg["reward"], cfg["curriculum"]
+        return {"reading": cfg.get("reading", "paper_text"),
+                "own_valve": study_analysis.valve_name(valve["clip"], valve["boundary"]),
+                "stop_range": [float(reward.get("min_flow", 0.0)), float(reward["max_flow"])],
+                "budget_scale": float(curriculum.get("budget_scale", 1.0)),
+                "curriculum": str(curriculum.get("name", "")) or None}
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{path}: {err}") from err
+
+
+def _study_runs(study_dir: Path) -> list[tuple[TrainingRun, dict[str, Any]]]:
+    train_root = study_dir / "train"
+    runs = find_training_runs(train_root, arm_by="overrides") if train_root.is_dir() else []
+    if not runs:
+        raise FileNotFoundError(f"study_dir: no training.json with a policy.pt under {train_root} "
+                                "(`make study-<name>` trains the study's sweeps there)")
+    return [(r, _run_config(r)) for r in runs]
+
+
+def study_valves_of(cfg: Mapping[str, Any]) -> list[str]:
+    """The valve models a run is evaluated on: its own, then the clipped one if that differs."""
+    return list(dict.fromkeys([cfg["own_valve"], study_analysis.CLIPPED]))
+
+
+def _valves_used(runs: Sequence[tuple[TrainingRun, Mapping[str, Any]]]) -> list[str]:
+    """The valve models the runs are evaluated on, in :data:`~valve_torchrl.analysis.study.VALVES`'s order."""
+    used = {v for _, cfg in runs for v in study_valves_of(cfg)}
+    return [v for v in study_analysis.VALVES if v in used]
+
+
+def study_eval_dir(study_dir: str | Path, run_rel: str, valve: str) -> Path:
+    """``<study>/eval/<sweep>/<job>/<valve>/``: one evaluate multirun of a policy on a valve model."""
+    return Path(study_dir) / "eval" / run_rel / valve
+
+
+def study_evaluations(study_dir: str | Path, experiments=study_analysis.EXPERIMENTS) -> list[tuple[Path, str]]:
+    """The evaluations a study still lacks: ``[(eval dir, evaluate overrides)]``.
+
+    The PID once per valve model in use (``eval/pid/<valve>/``), then each finished policy on each
+    of its valve models: its own under ``reading=<its reading>`` with its ``valve.*`` keys, the
+    clipped one under ``reading=paper_text``. An evaluation counts as done when each experiment
+    has its ``metrics.json``.
+    """
+    study_dir = Path(study_dir)
+    runs = _study_runs(study_dir)
+    todo = []
+
+    def lacks(d: Path) -> bool:
+        return any(not (d / e / "metrics.json").is_file() for e in experiments)
+
+    def valve_keys(valve: str) -> str:
+        v = study_analysis.VALVES[valve]
+        return f"valve.clip={str(v['clip']).lower()} valve.boundary={v['boundary']}"
+
+    valves = _valves_used(runs)
+    for valve in valves:
+        d = study_dir / "eval" / PID / valve
+        if lacks(d):
+            todo.append((d, f"controllers=[pid] reading=paper_text {valve_keys(valve)}"))
+    for run, cfg in runs:
+        for valve in study_valves_of(cfg):
+            d = study_eval_dir(study_dir, run.rel, valve)
+            reading = cfg["reading"] if valve == cfg["own_valve"] else "paper_text"
+            if lacks(d):
+                todo.append((d, f"controllers=[ddpg] policy={run.policy} reading={reading} "
+                                f"{valve_keys(valve)}"))
+    return todo
+
+
+def load_study(study_dir: str | Path, experiments: Sequence[str] = study_analysis.EXPERIMENTS) -> dict[str, Any]:
+    """The training runs, evaluations and fronts of a study, as on disk.
+
+    Layout (``make study-<name>``)::
+
+        train/<sweep>/<job>/.hydra/{config,overrides}.yaml, training.json, policy.pt
+        eval/<sweep>/<job>/<valve>/<experiment>/metrics.json, trace.csv    (<valve>: clipped | unclipped)
+        eval/pid/<valve>/<experiment>/metrics.json
+        frontier/<valve>/<experiment>/frontier.json                           (optional)
+
+    Returns
+    -------
+    dict
+        What :func:`valve_torchrl.analysis.study.study_aggregate` takes (its docstring has the
+        keys); each evaluation adds :func:`~valve_torchrl.analysis.study.trace_facts` of its
+        ``trace.csv`` to its metrics.
+
+    Raises
+    ------
+    FileNotFoundError
+        No finished training run; or a finished run, or the PID, without its evaluation on one of
+        its valve models and experiments (the message names the path and the step that writes it).
+        A front not on disk is not an error: the aggregate says the front was not run.
+    ValueError
+        A run's config holds a valve model the study does not know (the message names the file).
+    """
+    study_dir = Path(study_dir)
+    runs = _study_runs(study_dir)
+    hint = "`make study-<name>` evaluates every finished run (the study's evaluation step)"
+
+    def metrics(d: Path, controller: str, *, trace: bool) -> dict[str, dict]:
+        got = {}
+        for expt in experiments:
+            path = d / expt / "metrics.json"
+            m = _metrics_of(path, controller)
+            if m is None:
+                raise FileNotFoundError(f"{path}: no such evaluation; {hint}")
+            if trace:
+                tpath = d / expt / "trace.csv"
+                if not tpath.is_file():
+                    raise FileNotFoundError(f"{tpath}: no such trace (the study reads the last "
+                                            f"{study_analysis.TAIL_S:g} s and the flow's range from it); {hint}")
+                tr = read_trace(tpath)
+                if controller not in tr:
+                    raise KeyError(f"{tpath} has no controller {controller!r} (has {sorted(tr)})")
+                m = {**m, **study_analysis.trace_facts(tr[controller])}
+            got[expt] = m
+        return got
+
+    out_runs, valves = [], {}
+    for run, cfg in runs:
+        evals = {}
+        for valve in study_valves_of(cfg):
+            valves[valve] = True
+            evals[valve] = metrics(study_eval_dir(study_dir, run.rel, valve), RL, trace=True)
+        out_runs.append({"arm": run.arm, "key": run.key, "seed": run.seed, "name": run.rel,
+                         "policy": str(run.policy), **cfg, "evals": evals})
+    pid = {v: metrics(study_dir / "eval" / PID / v, PID, trace=False) for v in valves}
+    fronts = {v: load_fronts(study_dir / "frontier" / v, experiments) for v in valves}
+    return {"study": str(study_dir), "experiments": list(experiments), "runs": out_runs, "pid": pid,
+            "fronts": fronts}
+
+
 # ----------------------------------------------------------------------------- sweep
 def find_jobs(sweep_dir: str | Path) -> list[SweepJob]:
     """Every job directory directly under `sweep_dir` (those with ``.hydra/overrides.yaml``).
@@ -321,12 +547,7 @@ def find_jobs(sweep_dir: str | Path) -> list[SweepJob]:
     jobs = []
     for ov_path in sorted(Path(sweep_dir).glob("*/.hydra/overrides.yaml")):
         run_dir = ov_path.parent.parent
-        overrides = {}
-        for item in yaml.safe_load(ov_path.read_text()) or []:
-            key, _, value = str(item).partition("=")
-            key = key.lstrip("+~")
-            if not (key.startswith("hydra.") or key.startswith("hydra/")):
-                overrides[key] = value
+        overrides = job_overrides(run_dir)
         hydra_yaml = yaml.safe_load((run_dir / ".hydra" / "hydra.yaml").read_text())
         num = int(hydra_yaml["hydra"]["job"]["num"])
         err_path, res_path = run_dir / "error.txt", run_dir / "training.json"
@@ -347,9 +568,43 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="what", required=True)
     p = sub.add_parser("training-runs", help="<arm>_s<seed>\\t<run dir> per finished training run")
     p.add_argument("root", type=Path)
+    p = sub.add_parser("study-evaluations", help="<eval dir>\\t<evaluate overrides> per evaluation a study lacks")
+    p.add_argument("study_dir", type=Path)
+    p = sub.add_parser("study-valves", help="<valve>\\t<valve overrides> per valve model a study evaluates on")
+    p.add_argument("study_dir", type=Path)
+    p = sub.add_parser("front-matches", help="exit 0 when FRONTIER_JSON's PID equals the PID evaluation of "
+                                             "METRICS_JSON (the same experiment simulated), else 1, saying why")
+    p.add_argument("frontier_json", type=Path)
+    p.add_argument("metrics_json", type=Path)
     args = parser.parse_args(argv)
-    for run in find_training_runs(args.root):
-        print(f"{run.name}\t{run.run_dir}")
+    if args.what == "training-runs":
+        for run in find_training_runs(args.root):
+            print(f"{run.name}\t{run.run_dir}")
+    elif args.what == "study-evaluations":
+        for d, overrides in study_evaluations(args.study_dir):
+            print(f"{d}\t{overrides}")
+    elif args.what == "study-valves":
+        for v in _valves_used(_study_runs(args.study_dir)):
+            spec = study_analysis.VALVES[v]
+            print(f"{v}\tvalve.clip={str(spec['clip']).lower()} valve.boundary={spec['boundary']}")
+    else:
+        return _front_matches(args.frontier_json, args.metrics_json)
+    return 0
+
+
+def _front_matches(frontier_json: Path, metrics_json: Path) -> int:
+    """The frontier step's reuse check: a front computed elsewhere stands for the study's when its
+    PID is the study's PID evaluation (:func:`~valve_torchrl.analysis.front_comparison.consistency`)."""
+    from valve_torchrl.analysis.front_comparison import consistency
+
+    doc, pid = read_json(frontier_json), _metrics_of(metrics_json, PID)
+    if doc is None or pid is None:
+        print(f"{frontier_json if doc is None else metrics_json}: missing or unreadable", file=sys.stderr)
+        return 1
+    ok, words = consistency(FrontierRun.from_json(doc, source=str(frontier_json)), pid)
+    if not ok or words != "checked":
+        print(f"{frontier_json}: not reused: {words}", file=sys.stderr)
+        return 1
     return 0
 
 
