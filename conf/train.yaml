@@ -18,6 +18,7 @@ defaults:
   - curriculum: single
   - reading: paper_text        # paper_text | author_code (README "Two readings of the paper")
   - reading/train: ${reading}   # the training keys of the same reading
+  - recipe: null           # a tested configuration of conf/recipe/ (@package _global_): recipe=wear_aware
   - sweep: null            # a sensitivity sweep of conf/sweep/, for -m: sweep=reward_scale
   - hparams_search: null   # an Optuna search, for -m: hparams_search=grade1_optuna
   - override hydra/launcher: joblib

@@ -1,6 +1,6 @@
 # @package _global_
 # Issue 15 screen: each observation with DDPG (paper = the reference at the same budget), graded
-# curriculum, 3 seeds. make study-wear runs every wear_* sweep and its table (README "Wear-aware RL").
+# curriculum, 3 seeds. make study-wear runs every wear_* sweep, evaluates and aggregates (README "Studies").
 defaults:
   - override /curriculum: graded
 hydra:

@@ -299,3 +299,18 @@ def test_study_valves_and_front_reuse_check(study, capsys):
     other = study / "eval" / "pid" / "clipped" / "expt5_arbitrary" / "metrics.json"  # another experiment's PID
     assert L.main(["front-matches", str(front), str(other)]) == 1
     assert "not reused" in capsys.readouterr().err
+
+
+def test_findings_rows_of_the_studies(study):
+    agg = S.study_aggregate(L.load_study(study))
+    reference = {"expt1_constant": {"ddpg": {"settling_time_s": 1997.7, "overshoot_pct": 5.7}}}
+    (row,) = S.study_findings({"study-reading": agg}, reference)
+    # Arm C (the author's MDP) meets the picture on its own, unclipped valve: settling 210 s, overshoot 0.5 %.
+    assert (row.key, row.verdict) == ("author_expt1_picture", "reproduced")
+    assert f"`{C}` (unclipped, own, 1 seeds, budget 0.2): reproduced, 1/1 seeds" in row.evidence
+    assert "paper_text (the report's DDPG): settling_time_s 1998, overshoot_pct 5.7" in row.evidence
+    wear = {**agg, "arms": {k: v for k, v in agg["arms"].items() if k != C},
+            "ranking": [r for r in agg["ranking"] if r["arm"] != C]}
+    (row,) = S.study_findings({"study-wear": wear})
+    assert (row.key, row.verdict) == ("wear_goal", "reproduced")
+    assert row.evidence.startswith(f"best-ranked arm `{A}` (3 seeds, budget 0.2): 2/3 seeds meet all")

@@ -301,3 +301,96 @@ def _ranking(arms: Mapping[str, Any]) -> list[dict[str, Any]]:
                      "travel": float(np.mean(travels)) if travels and all(v is not None for v in travels) else None})
     return sorted(rows, key=lambda r: (r["score"] is None, r["score"] if r["score"] is not None else 0.0,
                                        r["travel"] if r["travel"] is not None else math.inf, r["arm"]))
+
+
+# ---------------------------------------------------------------- findings rows
+#: The reading of issue 14's study whose arms are "the author's MDP" (every item but the schedule).
+AUTHOR_READING = "author_code_rounds"
+
+
+def _parts_words(v: Mapping[str, Any]) -> str:
+    def med(p: Mapping[str, Any]) -> str:
+        return "n/a" if p["median"] is None else f"{p['median']:.4g}"
+
+    return ", ".join(f"{p['key']} {med(p)} ({p['seeds_met']}/{p['n']})" for p in v["parts"])
+
+
+def _verdict_word(v: Mapping[str, Any]) -> str:
+    if v["met"] is None:
+        return "not run"
+    return "reproduced" if v["met"] else ("mixed" if v["seeds_all"] else "not reproduced")
+
+
+def _paper_text_words(reference: Mapping[str, Mapping] | None, expt: str, keys: Sequence[str]) -> str:
+    m = ((reference or {}).get(expt) or {}).get(RL)
+    if not m:
+        return ""
+    return "; paper_text (the report's DDPG): " + ", ".join(
+        f"{k} {m[k]:.4g}" for k in keys if m.get(k) is not None)
+
+
+def study_findings(studies: Mapping[str, Mapping[str, Any]],
+                   reference: Mapping[str, Mapping] | None = None) -> list:
+    """The Findings rows of the studies (issue 14's Expt-1 picture, issue 15's goal).
+
+    Parameters
+    ----------
+    studies : mapping
+        ``{study name: aggregate.json content}`` (:func:`study_aggregate`); a study absent gives
+        no row.
+    reference : mapping, optional
+        The report's own evaluations (``{experiment: metrics.json}``): today's paper_text DDPG,
+        quoted beside the studies' numbers.
+
+    Returns
+    -------
+    list of Finding
+        ``author_expt1_picture`` per arm of the author's MDP (reading ``author_code_rounds``),
+        with each single-item arm that meets the picture named; ``wear_goal`` for the study that
+        ranks its arms by the front, its best arm's goal. Verdicts: ``reproduced`` when the median
+        over seeds meets every part, ``mixed`` when some seed does, ``not reproduced`` otherwise.
+    """
+    from valve_torchrl.analysis.findings import Finding
+
+    rows = []
+    for name, agg in studies.items():
+        arms = agg.get("arms") or {}
+        author = {a: v for a, v in arms.items() if v.get("reading") == AUTHOR_READING}
+        if author:
+            ev = []
+            for arm, a in author.items():
+                for valve, v in a["valves"].items():
+                    ev.append(f"`{arm}` ({valve}{', own' if valve == a['own_valve'] else ''}, {a['n']} seeds, budget "
+                              f"{a['budget_scale']:g}): {_verdict_word(v['picture'])}, {v['picture']['seeds_all']}/"
+                              f"{a['n']} seeds; {_parts_words(v['picture'])}")
+            singles = [f"`{arm}` {a['valves'][a['own_valve']]['picture']['seeds_all']}/{a['n']}"
+                       for arm, a in arms.items() if a.get("reading", "").startswith("author_")
+                       and a.get("reading") != AUTHOR_READING]
+            if singles:
+                ev.append("single items, seeds meeting the picture: " + ", ".join(singles))
+            own = [a["valves"][a["own_valve"]]["picture"] for a in author.values()]
+            verdict = ("reproduced" if any(p["met"] for p in own) else
+                       "mixed" if any(p["seeds_all"] for p in own) else "not reproduced")
+            rows.append(Finding(
+                "author_expt1_picture",
+                f"Issue 14 ({name}): the author's MDP gives the paper's Expt-1 picture",
+                verdict, "; ".join(ev) + _paper_text_words(reference, EXPT1, ("settling_time_s", "overshoot_pct")),
+                "median over seeds of settling (2 %) <= 220 s, overshoot <= 5 % and valve travel over the last "
+                "500 s <= 5 % (smooth), on the run's own valve; reproduced when an author arm's median meets all, "
+                "mixed when some seed does"))
+        ranking = agg.get("ranking") or []
+        if ranking and not author:
+            best = ranking[0]["arm"]
+            a = arms[best]
+            v = a["valves"][a["own_valve"]]["goal"]
+            met = [r["arm"] for r in ranking if arms[r["arm"]]["valves"][arms[r["arm"]]["own_valve"]]["goal"]["met"]]
+            rows.append(Finding(
+                "wear_goal", f"Issue 15 ({name}): an RL configuration beyond the PI front, smooth at rest",
+                _verdict_word(v) if not met else "reproduced",
+                f"best-ranked arm `{best}` ({a['n']} seeds, budget {a['budget_scale']:g}): {v['seeds_all']}/{a['n']} "
+                f"seeds meet all; {_parts_words(v)}; arms whose median meets the goal: {', '.join(met) or 'none'}"
+                + _paper_text_words(reference, EXPT2, ("iae", "valve_travel")),
+                "issue 15's goal on the median over seeds: Expt-2 and Expt-5 travel <= 500 % and IAE <= 0.8 x the "
+                "front's at that travel; Expt-1 overshoot <= 5 %, settling <= 300 s, last-500 s travel <= 5 %; no "
+                "evaluation leaving the training's stop range"))
+    return rows

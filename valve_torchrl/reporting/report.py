@@ -19,6 +19,8 @@ The report is :data:`SECTIONS`, in order, each a function of the loaded results:
 2. *Findings*: each claim of the paper judged by :mod:`valve_torchrl.analysis.findings`.
 3. *Seeds aggregate*: the sections of ``aggregate.json`` (:mod:`valve_torchrl.reporting.aggregate`),
    if present.
+3b. *Studies*: each study found beside the run (``<run>/../study-*/aggregate/aggregate.json``,
+   :mod:`valve_torchrl.reporting.study`); their verdicts are also rows of the Findings.
 4. *Provenance*: package versions, seed, the sha256 of the training config, wall times.
 
 :func:`run_report` is the report app's work: a sweep's table, the seeds aggregate, then the
@@ -38,6 +40,7 @@ from typing import Any
 from valve_torchrl.analysis.aggregate import PID, RL
 from valve_torchrl.analysis.findings import Finding, evaluate_findings
 from valve_torchrl.analysis.front_comparison import FRONT_IAE_RATIO_MAX, headline
+from valve_torchrl.analysis.study import study_findings
 from valve_torchrl.formatting import fmt_number
 from valve_torchrl.io import atomic_write_text
 from valve_torchrl.paper import (
@@ -50,6 +53,7 @@ from valve_torchrl.paper import (
     experiment,
 )
 from valve_torchrl.reporting import aggregate as seeds_aggregate
+from valve_torchrl.reporting import study as study_report
 from valve_torchrl.reporting.html import markdown_to_html
 from valve_torchrl.reporting.provenance import config_hash, package_versions
 from valve_torchrl.reporting.results import Results, load_results, read_json
@@ -92,6 +96,7 @@ class Context:
     md_dir: Path
     aggregate: Mapping[str, Any] | None = None  # aggregate.json content
     aggregate_path: Path | None = None
+    studies: Mapping[str, Mapping[str, Any]] | None = None  # {study dir: its aggregate.json content}
 
 
 # ------------------------------------------------------------------------- headline
@@ -333,7 +338,28 @@ def _findings_table(findings: Sequence[Finding]) -> list[str]:
 
 
 def _findings_section(ctx: Context) -> list[str]:
-    return _findings_table(evaluate_findings(ctx.res.experiments, ctx.res.traces, ctx.res.fronts))
+    findings = evaluate_findings(ctx.res.experiments, ctx.res.traces, ctx.res.fronts)
+    return _findings_table(findings + study_findings(ctx.studies or {}, ctx.res.experiments))
+
+
+# --------------------------------------------------------------------------- studies
+def _studies_section(ctx: Context) -> list[str]:
+    if not ctx.studies:
+        return []
+    lines = heading(2, "Studies")
+    for name, agg in ctx.studies.items():
+        lines += heading(3, f"`{name}`") + study_report.render_sections(agg, 4, None)
+    return lines
+
+
+def _find_studies(root: Path) -> dict[str, Mapping[str, Any]]:
+    """The studies beside the run (``<root>/../study-*/aggregate/aggregate.json``), by folder name."""
+    out = {}
+    for path in sorted(root.parent.glob("study-*/aggregate/aggregate.json")):
+        doc = read_json(path)
+        if doc is not None:
+            out[path.parent.parent.name] = doc
+    return out
 
 
 # --------------------------------------------------------------------------- aggregate
@@ -389,7 +415,8 @@ def _provenance_section(ctx: Context) -> list[str]:
 #: The report's sections, in order; each ``(Context) -> Markdown lines``. A new section is one
 #: function and one entry here.
 SECTIONS: tuple[Callable[[Context], list[str]], ...] = (
-    _headline_section, _results_section, _findings_section, _aggregate_section, _provenance_section,
+    _headline_section, _results_section, _findings_section, _aggregate_section, _studies_section,
+    _provenance_section,
 )
 
 
@@ -434,7 +461,7 @@ def build_report(reproduce_dir: str | Path, out_md: str | Path | None = None,
     agg_path = Path(aggregate_json) if aggregate_json else _find_aggregate(root)
     agg = read_json(agg_path) if agg_path else None
     ctx = Context(res=load_results(root), md_dir=out_md.parent, aggregate=agg,
-                  aggregate_path=agg_path if agg is not None else None)
+                  aggregate_path=agg_path if agg is not None else None, studies=_find_studies(root))
     md = render_markdown(ctx)
     atomic_write_text(out_md, md)
     atomic_write_text(out_html, markdown_to_html(md, out_md.parent, title=f"Reproduction report: {root}"))
