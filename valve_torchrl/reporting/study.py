@@ -110,7 +110,7 @@ def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> li
         lines += heading(level + 1, f"Valve model `{valve}`")
         lines += markdown_table(
             ["rank", "arm", "seeds", *(f"{_short(e)} {h}" for e in RANK_EXPERIMENTS
-                                       for h in ("IAE", "travel %", "IAE / front", "beyond"))], rows)
+                                       for h in ("IAE", "travel %", "IAE / front", "beyond")), "valve"], rows)
     lines += [f"Rank (own valve only): {agg['rules']['ranking']}.", ""]
     return lines
 
@@ -180,7 +180,7 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
                       experiments: Sequence[str] = EXPERIMENTS) -> Path | None:
     """Every seed of every arm evaluated on `valve`, on that valve's PI front, one panel per experiment.
 
-    IAE against valve travel (log axis): the front as a line (held past its largest travel,
+    IAE against valve travel (both axes log): the front as a line (held past its largest travel,
     dotted), the paper's PID and Capaci as in the frontier run, each arm's seeds one marker and
     colour. Returns the PNG written, or None when no arm was evaluated on `valve`.
     """
@@ -191,10 +191,17 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
     for ax, expt in zip(axes[0], experiments, strict=True):
         f = (agg["fronts"].get(valve) or {}).get(expt) or {}
         front = f.get("front")
+        travels = [p["valve_travel"] for _, a in arms for p in a["valves"][valve]["experiments"][expt]["points"]
+                   if p["valve_travel"]]
         if front and front["valve_travel"]:
             w, c = front["valve_travel"], front["iae"]
             ax.plot(w, c, "-", color="0.3", lw=1.5, label="PI front (32 x 32 grid)")
-            ax.plot([w[-1], w[-1] * 100], [c[-1], c[-1]], ":", color="0.3", lw=1.0)
+            far = max([w[-1] * 1.5, *(t * 1.5 for t in travels)])
+            if far > w[-1]:  # the front's IAE is held past its largest travel (the comparison's reading)
+                ax.plot([w[-1], far], [c[-1], c[-1]], ":", color="0.3", lw=1.0)
+            if expt in RANK_EXPERIMENTS:  # issue 15's goal: below 0.8 x the front, left of 500 % travel
+                ax.plot(w, [0.8 * v for v in c], "--", color="tab:green", lw=0.8, label="0.8 x front (goal)")
+                ax.axvline(500.0, color="tab:green", ls="--", lw=0.8)
         for name, style in (("pid", ("s", "tab:orange", "paper's PID")), ("capaci", ("D", "tab:green", "Capaci"))):
             m = (f.get("named") or {}).get(name)
             if m and m.get("iae") is not None and m.get("valve_travel"):
@@ -206,6 +213,7 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
                 ax.plot([p["valve_travel"] for p in pts], [p["iae"] for p in pts], MARKERS[i % len(MARKERS)],
                         color=COLORS[i % len(COLORS)], ms=7, alpha=0.85, ls="none", label=f"{arm} ({len(pts)})")
         ax.set_xscale("log")
+        ax.set_yscale("log")
         ax.set_xlabel("valve travel (%)")
         ax.set_ylabel("IAE")
         ax.set_title(f"{_short(expt)}, {valve} valve")
