@@ -86,6 +86,33 @@ def _intro(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[str]
     return lines
 
 
+def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[str]:
+    """One row per arm on its own valve, ranked: the screen table."""
+    lines = heading(level, "Summary (each arm on its own valve, ranked)") + [
+        "Medians over seeds. IAE / front: at the arm's own travel; goal and picture: the verdicts below, "
+        "with the seeds that meet every part.", ""]
+    rows = []
+    for i, r in enumerate(agg["ranking"]):
+        a = agg["arms"][r["arm"]]
+        v = a["valves"][a["own_valve"]]
+        e = v["experiments"]
+        e1 = e[EXPERIMENTS[0]]["metrics"]
+
+        def med(q):
+            return fmt_number(q["median"])
+
+        rows.append([str(i + 1), _arm_cell(r["arm"], a), a["own_valve"], str(a["n"]),
+                     *(x for expt in RANK_EXPERIMENTS for x in (med(e[expt]["front"]["iae_ratio"]),
+                                                                med(e[expt]["metrics"]["valve_travel"]))),
+                     med(e1["overshoot_pct"]), med(e1["settling_time_s"]), med(e1["tail_travel"]),
+                     f"{v['terminations']['count']}/{v['terminations']['n']}",
+                     verdict_cell(v["goal"]), verdict_cell(v["picture"])])
+    return lines + markdown_table(
+        ["rank", "arm", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
+         "Expt-1 overshoot %", "Expt-1 settling s", "Expt-1 last-500 s travel %", "terminations",
+         "issue 15 goal", "issue 14 Expt-1 picture"], rows)
+
+
 def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[str]:
     lines = heading(level, "Tracking and wear against the front (Expt-2, Expt-5)")
     rank = {r["arm"]: i + 1 for i, r in enumerate(agg["ranking"])}
@@ -163,7 +190,7 @@ def _figures(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
 
 
 #: The aggregate's sections, in order; each ``(aggregate, heading level, md_dir) -> lines``.
-SECTIONS = (_intro, _front_tables, _expt1_table, _verdicts, _figures)
+SECTIONS = (_intro, _summary, _front_tables, _expt1_table, _verdicts, _figures)
 
 
 def render_sections(agg: Mapping[str, Any], level: int = 2, md_dir: Path | None = None) -> list[str]:
@@ -218,7 +245,11 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
         ax.set_ylabel("IAE")
         ax.set_title(f"{_short(expt)}, {valve} valve")
         ax.grid(True, which="both", alpha=0.3)
-    handles, labels = axes[0][0].get_legend_handles_labels()
+    legend: dict[str, Any] = {}
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(lab, h)
+    labels, handles = list(legend), list(legend.values())
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
     rows = math.ceil(len(labels) / 3)
     fig.tight_layout(rect=(0, min(0.45, 0.035 * rows + 0.02), 1, 1))
