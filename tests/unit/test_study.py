@@ -307,7 +307,7 @@ def test_findings_rows_of_the_studies(study):
     (row,) = S.study_findings({"study-reading": agg}, reference)
     # Arm C (the author's MDP) meets the picture on its own, unclipped valve: settling 210 s, overshoot 0.5 %.
     assert (row.key, row.verdict) == ("author_expt1_picture", "reproduced")
-    assert f"`{C}` (unclipped, own, 1 seeds, budget 0.2): reproduced, 1/1 seeds" in row.evidence
+    assert f"`{C}` (unclipped, 1 seeds, budget 0.2): reproduced, 1/1 seeds" in row.evidence
     assert "paper_text (the report's DDPG): settling_time_s 1998, overshoot_pct 5.7" in row.evidence
     wear = {**agg, "arms": {k: v for k, v in agg["arms"].items() if k != C},
             "ranking": [r for r in agg["ranking"] if r["arm"] != C]}

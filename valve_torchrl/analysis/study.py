@@ -358,11 +358,11 @@ def study_findings(studies: Mapping[str, Mapping[str, Any]],
         author = {a: v for a, v in arms.items() if v.get("reading") == AUTHOR_READING}
         if author:
             ev = []
-            for arm, a in author.items():
-                for valve, v in a["valves"].items():
-                    ev.append(f"`{arm}` ({valve}{', own' if valve == a['own_valve'] else ''}, {a['n']} seeds, budget "
-                              f"{a['budget_scale']:g}): {_verdict_word(v['picture'])}, {v['picture']['seeds_all']}/"
-                              f"{a['n']} seeds; {_parts_words(v['picture'])}")
+            for arm, a in author.items():  # on its own valve (the aggregate has the clipped one too)
+                v = a["valves"][a["own_valve"]]
+                ev.append(f"`{arm}` ({a['own_valve']}, {a['n']} seeds, budget {a['budget_scale']:g}): "
+                          f"{_verdict_word(v['picture'])}, {v['picture']['seeds_all']}/{a['n']} seeds; "
+                          f"{_parts_words(v['picture'])}")
             singles = [f"`{arm}` {a['valves'][a['own_valve']]['picture']['seeds_all']}/{a['n']}"
                        for arm, a in arms.items() if a.get("reading", "").startswith("author_")
                        and a.get("reading") != AUTHOR_READING]
