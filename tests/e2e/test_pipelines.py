@@ -108,3 +108,40 @@ def test_seeds_pipeline_trains_evaluates_and_aggregates_from_disk(tmp_path):
     (seeds / "aggregate" / "aggregate.json").unlink()
     run([sys.executable, "-m", "valve_torchrl.report", f"seeds_dir={seeds}", "reproduce_dir=null"], timeout=600)
     assert json.loads((seeds / "aggregate" / "aggregate.json").read_text())["arms"] == agg["arms"]
+
+
+def test_study_pipeline_trains_evaluates_both_valves_and_aggregates(tmp_path):
+    """``make study-reading`` on one sweep and one seed at a tiny budget: the author's unclipped valve
+    is evaluated on itself and clipped, one front per valve model, and the aggregate reads it all."""
+    root = tmp_path / "studies"
+    args = [f"STUDY_ROOT={root}", "STUDY_SWEEPS_reading=reading_author", "BUDGET=0.002", "STUDY_JOBS=1",
+            "STUDY_EVAL_ARGS=sim.duration=200", f"FRONT_FROM={tmp_path / 'none'}",
+            "TRAIN_ARGS=seed=0 agent.compile=false env.num_envs=10 logger=none", TINY_FRONTIER]
+    make("study-reading", tmp_path, *args, timeout=1800)
+    study = root / "study-reading"
+    jobs = sorted(p.parent.name for p in (study / "train" / "reading_author").glob("*/training.json"))
+    assert len(jobs) == 2 and all(j.endswith("seed:0") for j in jobs)  # seed=0 wins over the sweep's 0-4
+    for job in jobs:
+        for valve in ("unclipped", "clipped"):
+            for expt in ("expt1_constant", "expt2_benchmark", "expt5_arbitrary"):
+                d = study / "eval" / "reading_author" / job / valve / expt
+                assert set(json.loads((d / "metrics.json").read_text())) == {"ddpg"} and (d / "trace.csv").is_file()
+    for valve in ("clipped", "unclipped"):
+        doc = json.loads((study / "frontier" / valve / "expt2_benchmark" / "frontier.json").read_text())
+        assert doc["n_members"] == 6 and doc["sim"]["duration"] == 200.0
+    agg = json.loads((study / "aggregate" / "aggregate.json").read_text())
+    arms = {a: v["n"] for a, v in agg["arms"].items()}
+    assert arms == {"reading_author: curriculum=direct reading=author_code_rounds": 1,
+                    "reading_author: curriculum=graded reading=author_code_rounds": 1}
+    for a in agg["arms"].values():
+        assert a["own_valve"] == "unclipped" and list(a["valves"]) == ["unclipped", "clipped"]
+    for f in agg["fronts"]["clipped"].values():
+        assert f["consistency"] == "checked"
+    assert (study / "aggregate" / "fronts_unclipped.png").is_file()
+    prov = json.loads((study / "provenance.json").read_text())
+    assert {"train_reading_author", "evaluate", "frontier", "aggregate"} <= set(prov["steps"])
+    # Again: nothing on disk is redone.
+    results = [*(study / "eval").rglob("metrics.json"), *(study / "frontier").rglob("frontier.json")]
+    stamps = {p: p.stat().st_mtime_ns for p in results}
+    make("study-reading", tmp_path, *args, timeout=600)
+    assert {p: p.stat().st_mtime_ns for p in results} == stamps
