@@ -131,8 +131,9 @@ def test_study_pipeline_trains_evaluates_both_valves_and_aggregates(tmp_path):
         assert doc["n_members"] == 6 and doc["sim"]["duration"] == 200.0
     agg = json.loads((study / "aggregate" / "aggregate.json").read_text())
     arms = {a: v["n"] for a, v in agg["arms"].items()}
-    assert arms == {"reading_author: curriculum=direct reading=author_code_rounds": 1,
-                    "reading_author: curriculum=graded reading=author_code_rounds": 1}
+    # The arm is the job's overrides minus the seed: TRAIN_ARGS are part of it (they change what it computes).
+    words = "agent.compile=False curriculum={} env.num_envs=10 logger=none reading=author_code_rounds"
+    assert arms == {f"reading_author: {words.format(c)}": 1 for c in ("direct", "graded")}
     for a in agg["arms"].values():
         assert a["own_valve"] == "unclipped" and list(a["valves"]) == ["unclipped", "clipped"]
     for f in agg["fronts"]["clipped"].values():
