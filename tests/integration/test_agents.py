@@ -16,6 +16,7 @@ import torch
 import yaml
 
 from valve_torchrl.config import ConfigError
+from valve_torchrl.controllers.policy import load_policy
 from valve_torchrl.reporting.results import find_jobs, find_training_runs
 from valve_torchrl.training.agents import run_agents
 from valve_torchrl.training.checkpoint import load_checkpoint
@@ -88,6 +89,64 @@ def test_agents_with_wear_weights_are_their_separate_runs(app_cfg, tmp_path):
     assert plain[0]["return"] != rows(tmp_path / "unworn" / "metrics.csv")[0]["return"]  # the wear was charged
 
 
+#: The env-side switches (issue 15's observation kinds and action maps, issue 14's readings): each
+#: lives in the env, in each agent's own modules or in every agent's shapes alike, so agent 1 of a
+#: stack must be its separate run, bit for bit. One switch per case; the reading options carry
+#: their training keys (reading/train/<option>.yaml), TINY's env.num_envs=5 winning over theirs.
+ENV_SWITCHES = [
+    pytest.param(["obs=history"], id="obs=history"),
+    pytest.param(["action=residual_pi"], id="action=residual_pi"),
+    pytest.param(["obs=prev_command"], id="obs=prev_command", marks=pytest.mark.slow),
+    pytest.param(["obs=valve_position"], id="obs=valve_position", marks=pytest.mark.slow),
+    pytest.param(["action=incremental"], id="action=incremental", marks=pytest.mark.slow),
+    pytest.param(["reading=author_head"], id="reading=author_head", marks=pytest.mark.slow),
+    # The author's valve under the linear head and identity map: commands past the travel reach it
+    pytest.param(["reading=author_valve", "agent.actor.head=linear", "env.command_map=identity"],
+                 id="reading=author_valve", marks=pytest.mark.slow),
+    pytest.param(["reading=author_reset"], id="reading=author_reset", marks=pytest.mark.slow),
+    pytest.param(["reading=author_stop"], id="reading=author_stop", marks=pytest.mark.slow),
+    pytest.param(["reading=author_obs_norm"], id="reading=author_obs_norm", marks=pytest.mark.slow),
+    pytest.param(["reading=author_exploration"], id="reading=author_exploration", marks=pytest.mark.slow),
+    # The author's schedule: one env, one update after every step (150 updates an episode)
+    pytest.param(["reading=author_schedule", "env.num_envs=1", "train.episodes=2", "train.validate_every=1",
+                  "train.checkpoint_every=1"], id="reading=author_schedule", marks=pytest.mark.slow),
+    pytest.param(["reading=author_code", "env.num_envs=1", "train.episodes=2", "train.validate_every=1",
+                  "train.checkpoint_every=1"], id="reading=author_code", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("switch", ENV_SWITCHES)
+def test_an_env_side_switch_trains_each_agent_as_its_separate_run(switch, app_cfg, tmp_path):
+    run_training(app_cfg("train", [*TINY, *switch, "train.agents=2"]), tmp_path / "batched")
+    run_training(app_cfg("train", [*TINY, *switch, "seed=1"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
+    # The switch entered the computation: without it (the paper's option) the run differs
+    run_training(app_cfg("train", [*TINY, *switch[1:], "seed=1"]), tmp_path / "default")
+    assert rows(tmp_path / "single" / "metrics.csv") != rows(tmp_path / "default" / "metrics.csv")
+
+
+def test_the_author_code_reading_keeps_and_stops_each_agent_on_its_own(app_cfg, tmp_path):
+    """reading=author_code_rounds (every item but the schedule), train.keep=first_above with
+    thresholds between the two agents' running means (measured): agent 1 reaches keep_at at its
+    first episode and keep_stop_at in its first round, agent 0 reaches keep_at at episode 6 and
+    never keep_stop_at; each is its separate run (rows, checkpoints with the kept actor,
+    stage.json, policy.pt)."""
+    over = [*TINY, "reading=author_code_rounds", "train.keep_at=4.5", "train.keep_stop_at=10"]
+    summary = run_training(app_cfg("train", [*over, "train.agents=2"]), tmp_path / "batched")
+    assert [a["stages"][0]["episodes"] for a in summary["agents"]] == [10, 5]
+    assert [a["stages"][0]["kept_episode"] for a in summary["agents"]] == [6, 1]
+    for seed in (0, 1):
+        run_training(app_cfg("train", [*over, f"seed={seed}"]), tmp_path / f"single{seed}")
+        mine, theirs = tmp_path / "batched" / f"{seed}_seed:{seed}", tmp_path / f"single{seed}"
+        assert_same_run(mine, theirs)
+        strip = lambda p: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}  # noqa: E731
+        assert strip(mine / "stage.json") == strip(theirs / "stage.json")
+        obs = torch.tensor([[50.0, 20.0, 400.0], [90.0, -30.0, -900.0]])
+        with torch.no_grad():  # the kept actor, alone in the file, as the separate run exports it
+            assert torch.equal(load_policy(mine / "policy.pt")(obs), load_policy(theirs / "policy.pt")(obs))
+        assert (mine / "policy.pt").stat().st_size == (theirs / "policy.pt").stat().st_size
+
+
 def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, "++train.axes={reward.scale:[1,30]}"]), tmp_path / "batched")  # ints: floats
     run_training(app_cfg("train", [*TINY, "reward.scale=30.0"]), tmp_path / "single")
@@ -154,19 +213,10 @@ def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, k
     ("algo=td3", "algo.name"),
     ("algo=sac", "algo.name"),
     ("agent.caps.lambda_t=0.5", "agent.caps"),
-    ("obs=history", "obs.name"),
-    ("action=incremental", "action.name"),
-    ("agent.actor.head=linear", "agent.actor.head"),
-    ("env.reset=output_bias", "env.reset"),
-    ("env.obs_norm=false", "env.obs_norm"),
-    ("env.error_integral=euler", "env.error_integral"),
-    ("valve.boundary=zero", "valve.boundary"),
-    ("train.keep=first_above", "train.keep"),
-    ("reading=author_code", "env.command_map"),
 ])
 def test_what_the_stack_does_not_do_yet_is_refused_naming_the_key(override, key, app_cfg, tmp_path):
-    """TD3, SAC, CAPS, another obs=/action= kind and the author-code reading's switches: refused
-    under train.agents > 1 (no half support), before anything is written; one agent trains them."""
+    """What the stacked update does not run yet: refused under train.agents > 1 (no half support),
+    before anything is written; one agent trains them."""
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         run_training(app_cfg("train", [*TINY, "train.agents=2", override]), tmp_path / "run")
     assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())

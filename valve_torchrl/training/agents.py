@@ -191,23 +191,16 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 
 
-#: What the stack trains only at these values, by key (the paper's DDPG, observation, action and
-#: reading): TD3's delayed actor phase, SAC's temperature and CAPS's terms are update phases that
-#: ``agents.stacking`` does not stack yet, and the other observation kinds, action maps and the
-#: author-code reading (its env switches, its linear head, its keep rule) have no bit-identity
-#: test under the stack. Refused rather than half supported; each a Hydra multirun job meanwhile.
+#: What the stack trains only at these values, by key: TD3's delayed actor phase and SAC's
+#: temperature are update phases that ``agents.stacking`` does not stack yet. Refused rather than
+#: half supported; each a Hydra multirun job meanwhile. The env-side switches (``obs=`` kinds,
+#: ``action=`` maps, the wear weights, every key of the author-code readings: the actor's linear
+#: head, the command map, the reset, the observation normalisation, the error integral, the valve
+#: model, ``train.keep``) are trained by the stack, each agent its separate run, bit for bit
+#: (``tests/integration/test_agents.py``): they live in the env, in each agent's own modules
+#: (its actor's layers, its noise, its keep rule) or in the shapes of every agent alike.
 STACK_ONLY = {
     "algo.name": "ddpg",
-    "obs.name": "paper",
-    "action.name": "absolute",
-    "agent.actor.head": "tanh",
-    "env.reset": "rest",
-    "env.command_map": "affine",
-    "env.obs_norm": True,
-    "env.error_integral": "continuous",
-    "valve.clip": True,
-    "valve.boundary": "stick",
-    "train.keep": "last",
 }
 
 
@@ -224,7 +217,7 @@ def check_stackable(plan: TrainPlan) -> None:
         other = {key: _get(stage_cfg, key) for key, only in STACK_ONLY.items() if _get(stage_cfg, key) != only}
         if other:
             named = ", ".join(f"{key}={value!r} (only {STACK_ONLY[key]!r})" for key, value in other.items())
-            raise ConfigError(f"train.agents > 1 trains the paper's DDPG only for now: {named}; train these as "
+            raise ConfigError(f"train.agents > 1 trains DDPG only for now: {named}; train these as "
                               "separate runs (a Hydra multirun, -m seed=...)")
         if caps_enabled(stage_cfg.agent.caps):
             raise ConfigError("agent.caps: CAPS's terms are not stacked over agents yet (train.agents > 1); "
