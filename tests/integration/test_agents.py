@@ -147,6 +147,16 @@ def test_the_author_code_reading_keeps_and_stops_each_agent_on_its_own(app_cfg, 
         assert (mine / "policy.pt").stat().st_size == (theirs / "policy.pt").stat().st_size
 
 
+def test_agents_with_caps_terms_are_their_separate_runs(app_cfg, tmp_path):
+    """Both CAPS terms in the stacked actor loss (eager), the spatial draws from each agent's stream."""
+    caps = ["agent.caps.lambda_t=0.5", "agent.caps.lambda_s=0.5", "agent.caps.sigma_s=0.04"]
+    run_training(app_cfg("train", [*TINY, *caps, "train.agents=2"]), tmp_path / "batched")
+    run_training(app_cfg("train", [*TINY, *caps, "seed=1"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
+    first = rows(tmp_path / "single" / "metrics.csv")[-1]
+    assert float(first["loss_caps_temporal"]) > 0 and float(first["loss_caps_spatial"]) > 0
+
+
 def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, "++train.axes={reward.scale:[1,30]}"]), tmp_path / "batched")  # ints: floats
     run_training(app_cfg("train", [*TINY, "reward.scale=30.0"]), tmp_path / "single")
@@ -212,13 +222,13 @@ def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, k
 @pytest.mark.parametrize(("override", "key"), [
     ("algo=td3", "algo.name"),
     ("algo=sac", "algo.name"),
-    ("agent.caps.lambda_t=0.5", "agent.caps"),
+    ("agent.caps.lambda_t=0.5 agent.compile=true", "agent.caps"),
 ])
 def test_what_the_stack_does_not_do_yet_is_refused_naming_the_key(override, key, app_cfg, tmp_path):
     """What the stacked update does not run yet: refused under train.agents > 1 (no half support),
     before anything is written; one agent trains them."""
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-        run_training(app_cfg("train", [*TINY, "train.agents=2", override]), tmp_path / "run")
+        run_training(app_cfg("train", [*TINY, "train.agents=2", *override.split()]), tmp_path / "run")
     assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
 
 

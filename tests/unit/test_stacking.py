@@ -21,7 +21,7 @@ from valve_torchrl.agents.stacking import (
     make_agents_update,
     stack_agents,
 )
-from valve_torchrl.config import AgentConfig, ConfigError, ExplorationConfig
+from valve_torchrl.config import AgentConfig, CAPSConfig, ConfigError, ExplorationConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.plan import agent_points
 
@@ -204,3 +204,52 @@ def test_a_network_without_declared_roles_cannot_be_stacked():
     agent = dataclasses.replace(_agent(0, True), networks={}, loss_factory=None)
     with pytest.raises(ValueError, match="cannot be stacked"):
         stack_agents([agent, agent])
+
+
+# CAPS's terms in the stacked actor loss: the spatial term draws from each agent's own stream
+CAPS = dataclasses.replace(CFG, caps=CAPSConfig(lambda_t=0.5, lambda_s=0.5, sigma_s=0.04))
+
+
+def _caps_agent(seed: int):
+    torch.manual_seed(seed)
+    return make_agent(CAPS, ExplorationConfig(), SPEC, fast_path=True)
+
+
+def test_caps_terms_stack_each_agent_with_its_own_draws():
+    """Each agent with both CAPS terms, stacked, is its separate agent: parameters, the four losses,
+    and its stream ends where its separate run's global RNG ends (the spatial draws, from its own
+    stream, only on the updates it takes). Eager: compiled, Inductor fuses the norms' backward over
+    ``(N, B)`` otherwise than over ``(B,)`` (measured: 4e-9 on a parameter after 5 updates), so
+    ``training.agents`` refuses CAPS with ``agent.compile=true``."""
+    compile = False
+    reference = []
+    for i, seed in enumerate(SEEDS):
+        torch._dynamo.reset()
+        agent = _caps_agent(seed)
+        update = make_update(agent, CLIPS[i], compile=compile)
+        losses = [torch.stack(update(*_batch(i, k))) for k, row in enumerate(ACTIVE) if row[i]]
+        reference.append((agent, torch.stack(losses), torch.get_rng_state()))
+    torch._dynamo.reset()
+    agents, streams = [], []
+    for seed in SEEDS:
+        agents.append(_caps_agent(seed))
+        streams.append(torch.Generator())
+        streams[-1].set_state(torch.get_rng_state())  # as training.agents._stream starts it
+    stack = stack_agents(agents)
+    assert stack.loss_names == ("loss_actor", "loss_value", "loss_caps_temporal", "loss_caps_spatial")
+    update = make_agents_update(stack, CLIPS, compile=compile, streams=streams)
+    losses = [[] for _ in SEEDS]
+    for k, row in enumerate(ACTIVE):
+        tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
+        out = update(torch.tensor(row, dtype=torch.bool), *tensors)
+        for i, on in enumerate(row):
+            if on:
+                losses[i].append(torch.stack([o[i] for o in out]))
+    for i, (agent, ref_losses, rng) in enumerate(reference):
+        torch.testing.assert_close(_flat(stack.agents[i]), _flat(agent), rtol=0, atol=0, msg=f"agent {i}")
+        torch.testing.assert_close(torch.stack(losses[i]), ref_losses, rtol=0, atol=0, msg=f"agent {i} losses")
+        assert torch.equal(streams[i].get_state(), rng), f"agent {i}: its stream drew what its separate run drew"
+    # The terms are on and each agent's own: the spatial draws differ between agents
+    assert all(float(ref[1][:, 3].min()) > 0 for ref in reference)
+    with pytest.raises(ValueError, match="streams"):
+        make_agents_update(stack, CLIPS, compile=False)

@@ -30,9 +30,10 @@ CAPS (``agent.caps``) adds its terms to the phase holding the actor loss, for ev
 Other seams: another actor head (``tanh``, or the author-code reading's ``linear``, which SAC refuses):
 ``agents.ddpg.ACTOR_HEADS``. N agents in one process (``agents.stacking``): N agents of one
 algorithm, each built here from its own seed, whose ``networks`` are stacked and whose
-``loss_factory`` builds the algorithm's loss once over the stacked networks. DDPG without CAPS
-declares both today; TD3, SAC and CAPS do not yet (their phases would have to be stacked too),
-and ``training.plan`` refuses them under ``train.agents > 1``.
+``loss_factory`` builds the algorithm's loss once over the stacked networks (and whose
+``terms_factory`` builds CAPS's terms over them, one mean per agent). DDPG declares them, with
+or without CAPS; TD3 and SAC do not yet (their phases would have to be stacked too), and
+``training.agents`` refuses them under ``train.agents > 1``.
 """
 
 from __future__ import annotations
@@ -124,8 +125,12 @@ class Agent:
     networks: dict[str, nn.Module] = field(default_factory=dict)
     #: ``loss_factory(networks, reduction) -> (loss, target_updater)``: this agent's loss over
     #: other networks of the same roles (the stacked ones), with its hyperparameters. ``None``:
-    #: the agent cannot be stacked (its update has phases of its own: TD3, SAC, CAPS).
+    #: the agent cannot be stacked (its update has phases of its own: TD3, SAC).
     loss_factory: Callable[..., tuple[nn.Module, object]] | None = None
+    #: ``terms_factory(networks) -> module``: the terms added to the loss's outputs (CAPS), over
+    #: other networks of the same roles, each term reduced per agent of a ``(N, B)`` batch
+    #: (``agents.caps.CAPSRegularizer(agent_dim=True)``); ``None``: no added terms.
+    terms_factory: Callable[[dict[str, nn.Module]], nn.Module] | None = None
 
     def update_phases(self) -> tuple[UpdatePhase, ...]:
         """The update's phases (DDPG's one phase when ``phases`` is unset)."""
@@ -204,6 +209,12 @@ def _caps_terms(actor, agent: AgentConfig, action_spec) -> tuple[CAPSRegularizer
     return caps, (caps.loss_names if caps is not None else ())
 
 
+def _stacked_caps(networks: dict[str, nn.Module], *, agent: AgentConfig, action_spec) -> CAPSRegularizer:
+    """The CAPS terms over stacked actors (``Agent.terms_factory``): one mean per agent."""
+    return make_caps(DeterministicAction(networks["actor"]), agent.caps, action_scale=_half_travel(action_spec),
+                     agent_dim=True)
+
+
 @ALGORITHMS.register("ddpg")
 def _ddpg(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, action_spec, *, fast_path: bool,
           obs_dim: int) -> Agent:
@@ -223,12 +234,11 @@ def _ddpg(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, 
     caps, caps_names = _caps_terms(actor, agent, action_spec)
     phases = None if caps is None else (  # without CAPS: the default phase, today's update exactly
         UpdatePhase(forward=_WithCAPS(loss, caps), loss_names=(*names, *caps_names), clip=[actor_params, critic_params]),)
-    stackable = caps is None  # CAPS's terms are a phase of their own, not yet stacked over agents
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
                  param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
                  loss_names=(*names, *caps_names), fast_path=fast_path, phases=phases,
-                 networks={"actor": actor, "critic": critic} if stackable else {},
-                 loss_factory=loss_factory if stackable else None)
+                 networks={"actor": actor, "critic": critic}, loss_factory=loss_factory,
+                 terms_factory=None if caps is None else partial(_stacked_caps, agent=agent, action_spec=action_spec))
 
 
 def _ddpg_loss(networks: dict[str, nn.Module], reduction: str = "mean", *, gamma: float, tau: float,

@@ -39,10 +39,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from valve_torchrl.config import CAPSConfig
 
-__all__ = ["CAPS_LOSS_NAMES", "CAPSRegularizer", "DeterministicAction", "caps_enabled", "make_caps"]
+__all__ = ["CAPS_LOSS_NAMES", "CAPS_PERTURBED_KEY", "CAPSRegularizer", "DeterministicAction", "caps_enabled",
+           "make_caps"]
 
 #: The loss outputs of the two terms (logged like the algorithms' losses).
 CAPS_LOSS_NAMES = ("loss_caps_temporal", "loss_caps_spatial")
+#: A batch entry holding the spatial term's perturbed observations ``s + sigma_s eps``: N stacked
+#: agents (``agents.stacking``) draw each agent's from its own stream, outside the loss.
+CAPS_PERTURBED_KEY = "caps_perturbed_observation"
 
 
 def caps_enabled(cfg: CAPSConfig) -> bool:
@@ -66,13 +70,18 @@ class CAPSRegularizer(nn.Module):
         Action units per half of the valve's travel (``agents.ddpg.action_span / 2``): 1 under
         ``env.command_map=affine``, 50 under ``identity`` (the action in %); the distances are
         taken in half-travel units, so one ``lambda`` means the same under either map.
+    agent_dim : bool
+        The batch is ``(N, B)``, N stacked agents: each term is the mean over each agent's own
+        ``B`` samples, ``(N,)`` (the same reduction of the same rows as one agent's scalar).
     """
 
-    def __init__(self, policy, lambda_t: float, lambda_s: float, sigma_s: float, action_scale: float = 1.0):
+    def __init__(self, policy, lambda_t: float, lambda_s: float, sigma_s: float, action_scale: float = 1.0,
+                 agent_dim: bool = False):
         super().__init__()
         self.policy = policy
         self.lambda_t, self.lambda_s, self.sigma_s = float(lambda_t), float(lambda_s), float(sigma_s)
         self.action_scale = float(action_scale)
+        self.agent_dim = bool(agent_dim)
 
     @property
     def loss_names(self) -> tuple[str, ...]:
@@ -81,18 +90,29 @@ class CAPSRegularizer(nn.Module):
                      if lam > 0)
 
     def forward(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
-        """``{"loss_caps_temporal": ..., "loss_caps_spatial": ...}`` (the terms that are on), scalars."""
+        """``{"loss_caps_temporal": ..., "loss_caps_spatial": ...}`` (the terms that are on), scalars
+        (``(N,)`` with ``agent_dim``). The perturbed observations are the batch's
+        ``CAPS_PERTURBED_KEY`` if it holds them, else drawn here from the global generator."""
         obs = batch.get("observation")
         action = self._action(obs)
         out = {}
         if self.lambda_t > 0:
             next_action = self._action(batch.get(("next", "observation")))
-            out["loss_caps_temporal"] = self.lambda_t * torch.linalg.vector_norm(action - next_action, dim=-1).mean()
+            out["loss_caps_temporal"] = self.lambda_t * self._mean(torch.linalg.vector_norm(action - next_action, dim=-1))
         if self.lambda_s > 0:
-            perturbed = obs + self.sigma_s * torch.randn_like(obs)
-            out["loss_caps_spatial"] = self.lambda_s * torch.linalg.vector_norm(
-                action - self._action(perturbed), dim=-1).mean()
+            perturbed = batch.get(CAPS_PERTURBED_KEY, None)
+            if perturbed is None:
+                perturbed = self.perturb(obs)
+            out["loss_caps_spatial"] = self.lambda_s * self._mean(torch.linalg.vector_norm(
+                action - self._action(perturbed), dim=-1))
         return out
+
+    def perturb(self, obs: torch.Tensor) -> torch.Tensor:
+        """``s~ = s + sigma_s eps``, ``eps ~ N(0, I)`` from the global generator."""
+        return obs + self.sigma_s * torch.randn_like(obs)
+
+    def _mean(self, norms: torch.Tensor) -> torch.Tensor:
+        return norms.mean(-1) if self.agent_dim else norms.mean()
 
     def _action(self, obs: torch.Tensor) -> torch.Tensor:
         """The policy's action in half-travel units (unchanged under the affine map: no op in the graph)."""
@@ -118,8 +138,9 @@ class DeterministicAction(nn.Module):
             return self.actor(td).get(self.out_key)
 
 
-def make_caps(policy, cfg: CAPSConfig, action_scale: float = 1.0) -> CAPSRegularizer | None:
+def make_caps(policy, cfg: CAPSConfig, action_scale: float = 1.0, agent_dim: bool = False) -> CAPSRegularizer | None:
     """The CAPS terms of ``agent.caps`` for ``policy``, or ``None`` when both weights are 0."""
     if not caps_enabled(cfg):
         return None
-    return CAPSRegularizer(policy, cfg.lambda_t, cfg.lambda_s, cfg.sigma_s, action_scale=action_scale)
+    return CAPSRegularizer(policy, cfg.lambda_t, cfg.lambda_s, cfg.sigma_s, action_scale=action_scale,
+                           agent_dim=agent_dim)

@@ -54,6 +54,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from valve_torchrl.agents.builder import Agent, compiled
+from valve_torchrl.agents.caps import CAPS_PERTURBED_KEY
 
 __all__ = ["MATMULS", "AgentLinear", "AgentStack", "AgentsPolicy", "drawing_from", "make_agents_update",
            "stack_agents", "stack_networks", "standalone_copy"]
@@ -155,13 +156,20 @@ class AgentStack:
     def __init__(self, agents: Sequence[Agent], matmul: str = "per_agent"):
         first = agents[0]
         if first.loss_factory is None or not first.networks:
-            raise ValueError(f"algo.name (or agent.caps): the {type(first.loss).__name__} agent declares no networks or "
+            raise ValueError(f"algo.name: the {type(first.loss).__name__} agent declares no networks or "
                              "loss_factory, so it cannot be stacked over agents")
         self.agents, self.matmul = list(agents), matmul
         self.loss_names, self.in_keys, self.fast_path = first.loss_names, first.in_keys, first.fast_path
         stacked = {role: stack_networks([a.networks[role] for a in self.agents], matmul) for role in first.networks}
         self.loss, _ = first.loss_factory(stacked, reduction="none")
+        #: The terms added to the loss's outputs (CAPS), per agent, or None
+        self.terms = first.terms_factory(stacked) if first.terms_factory is not None else None
         self._bind(agents)
+
+    @property
+    def draws_noise(self) -> bool:
+        """Whether the update draws random numbers (CAPS's spatial term): from each agent's stream."""
+        return self.terms is not None and getattr(self.terms, "lambda_s", 0.0) > 0
 
     @property
     def n_agents(self) -> int:
@@ -243,23 +251,36 @@ def _standalone(obj):
 
 
 # ------------------------------------------------------------------------------ the update
-def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: bool) -> Callable:
+def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: bool,
+                       streams: Sequence[torch.Generator] | None = None) -> Callable:
     """One gradient update of all agents of ``stack`` on a batch of shape ``(N, B)``.
 
     The returned ``update(active, *tensors)`` takes ``active``, an ``(N,)`` bool tensor (or None:
     all), and the tensors of ``stack.in_keys``, each ``(N, B, ...)``; it returns, per name of
     ``stack.loss_names``, the ``(N,)`` detached per-agent losses (an inactive agent's entry is
     what its padding batch gives: ignore it). ``grad_clip`` holds each agent's clipping
-    threshold. Build it after any restore.
+    threshold. ``streams`` (one ``torch.Generator`` per agent) is required when the update draws
+    random numbers (``stack.draws_noise``: CAPS's spatial term): each active agent draws its own
+    from its stream, as its separate run draws them from the global RNG at that update (with
+    ``compile``, through a compiled ``randn_like``: Inductor's generator, as the separate run's
+    compiled loss draws them). Build it after any restore.
     """
-    names, keys, loss = stack.loss_names, stack.in_keys, stack.loss
+    names, keys, loss, terms = stack.loss_names, stack.in_keys, stack.loss, stack.terms
+    noisy = stack.draws_noise
+    if noisy and (streams is None or len(streams) != stack.n_agents):
+        raise ValueError(f"make_agents_update: agent.caps.lambda_s > 0 draws noise per agent: {stack.n_agents} "
+                         "streams are needed")
 
     def forward(*tensors):
-        td = TensorDict(dict(zip(keys, tensors, strict=True)), batch_size=tensors[0].shape[:2])
+        td = TensorDict(dict(zip(keys, tensors[:len(keys)], strict=True)), batch_size=tensors[0].shape[:2])
         out = loss(td)
+        if terms is not None:
+            if noisy:
+                td.set(CAPS_PERTURBED_KEY, tensors[len(keys)])
+            out = {**dict(out.items()), **terms(td)}
         # Each agent's loss is the mean over its own batch, as in a separate run; their sum is
         # the objective, so each agent's parameters get exactly their own loss's gradient.
-        per_agent = [out[name].flatten(1).mean(-1) for name in names]
+        per_agent = [out[name] if out[name].dim() == 1 else out[name].flatten(1).mean(-1) for name in names]
         total = per_agent[0]
         for term in per_agent[1:]:
             total = total + term
@@ -267,11 +288,20 @@ def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: b
 
     fwd = compiled(forward, compile, tensor_guards=stack.fast_path)
     stepper = (_FastSteps if stack.fast_path else _PublicSteps)(stack, grad_clip)
+    draw = compiled(terms.perturb, compile, tensor_guards=stack.fast_path) if noisy else None
 
     def update(active: torch.Tensor | None, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        who = list(range(stack.n_agents)) if active is None else active.nonzero().flatten().tolist()
+        if noisy:  # each active agent's draws from its own stream, in its separate run's order
+            obs = tensors[0]
+            perturbed = obs.clone()
+            for i in who:
+                with drawing_from(streams[i]):
+                    perturbed[i] = draw(obs[i])
+            tensors = (*tensors, perturbed)
         total, *losses = fwd(*tensors)
         total.backward()
-        stepper.step(list(range(stack.n_agents)) if active is None else active.nonzero().flatten().tolist())
+        stepper.step(who)
         return tuple(losses)
 
     update.stepper = stepper

@@ -10,7 +10,7 @@ recipe for N agents:
   as its separate run builds it (so its networks start the same), then stacked
   (``agents.stacking``): one compiled update for all N, per-agent Adam, clipping and targets;
 - **per-agent RNG streams**: what a separate run draws from the global RNG after building its
-  agent (exploration noise, replay indices) agent ``i`` draws from a ``torch.Generator`` that
+  agent (exploration noise, replay indices, CAPS's spatial perturbations) agent ``i`` draws from a ``torch.Generator`` that
   starts from that same state, in the same order;
 - **per-agent replay**: one ``TensorDictReplayBuffer`` per agent (its own ``LazyTensorStorage``,
   its sampler drawing from the agent's stream), one block of indices per agent per batch;
@@ -219,9 +219,13 @@ def check_stackable(plan: TrainPlan) -> None:
             named = ", ".join(f"{key}={value!r} (only {STACK_ONLY[key]!r})" for key, value in other.items())
             raise ConfigError(f"train.agents > 1 trains DDPG only for now: {named}; train these as "
                               "separate runs (a Hydra multirun, -m seed=...)")
-        if caps_enabled(stage_cfg.agent.caps):
-            raise ConfigError("agent.caps: CAPS's terms are not stacked over agents yet (train.agents > 1); "
-                              "set agent.caps.lambda_t and agent.caps.lambda_s to 0, or train separate runs")
+        # CAPS stacks bit for bit in eager mode only: compiled, Inductor fuses the backward of the
+        # terms' per-sample norms over (N, B) otherwise than over one agent's (B,), a last-bit
+        # difference in the gradients (measured, tests/unit/test_stacking.py). Refused, not inexact.
+        if caps_enabled(stage_cfg.agent.caps) and stage_cfg.agent.compile:
+            raise ConfigError("agent.caps with agent.compile=true: the compiled CAPS terms of stacked agents round "
+                              "differently from a separate run's (train.agents > 1); set agent.compile=false (each "
+                              "agent then equals its eager separate run, bit for bit), or train separate runs")
     if cfg.train.agents_matmul not in MATMULS:
         raise ConfigError(f"train.agents_matmul must be one of {list(MATMULS)}, got {cfg.train.agents_matmul!r}")
     if cfg.agent.warmup_frames:
@@ -334,7 +338,7 @@ def train_agents_stage(
                for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
     bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
                     f"{stages[0].name} x{n}")
-    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile)
+    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile, streams)
 
     # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
     t0 = [time.perf_counter() - s.wall_s for s in states]
