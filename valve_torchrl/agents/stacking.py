@@ -255,8 +255,8 @@ def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: b
                        streams: Sequence[torch.Generator] | None = None) -> Callable:
     """One gradient update of all agents of ``stack`` on a batch of shape ``(N, B)``.
 
-    The returned ``update(active, *tensors)`` takes ``active``, an ``(N,)`` bool tensor (or None:
-    all), and the tensors of ``stack.in_keys``, each ``(N, B, ...)``; it returns, per name of
+    The returned ``update(active, *tensors)`` takes ``active``, an ``(N,)`` bool tensor, or the
+    active agents' indices in ascending order (or None: all), and the tensors of ``stack.in_keys``, each ``(N, B, ...)``; it returns, per name of
     ``stack.loss_names``, the ``(N,)`` detached per-agent losses (an inactive agent's entry is
     what its padding batch gives: ignore it). ``grad_clip`` holds each agent's clipping
     threshold. ``streams`` (one ``torch.Generator`` per agent) is required when the update draws
@@ -290,8 +290,13 @@ def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: b
     stepper = (_FastSteps if stack.fast_path else _PublicSteps)(stack, grad_clip)
     draw = compiled(terms.perturb, compile, tensor_guards=stack.fast_path) if noisy else None
 
-    def update(active: torch.Tensor | None, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        who = list(range(stack.n_agents)) if active is None else active.nonzero().flatten().tolist()
+    def update(active: torch.Tensor | Sequence[int] | None, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        if active is None:
+            who = list(range(stack.n_agents))
+        elif isinstance(active, torch.Tensor):
+            who = active.nonzero().flatten().tolist()
+        else:  # the active agents' indices, ascending (no device sync)
+            who = list(active)
         if noisy:  # each active agent's draws from its own stream, in its separate run's order
             obs = tensors[0]
             perturbed = obs.clone()
@@ -355,11 +360,24 @@ class _PublicSteps(_Steps):
 class _FastSteps(_Steps):
     """The fast path of every active agent in one call of each private op (see the module doc).
 
-    The same ops as ``agents.fast_path`` on the same per-agent tensors: ``_foreach_norm`` of each
-    gradient and then of each network's norms (``clip_grad_norms_``), the clipping factor
-    ``max_norm / (norm + 1e-6)`` clamped at 1, ``_fused_adam_`` on each agent's parameters and
-    Adam state (``FusedAdamStep``), ``_foreach_lerp_`` of each agent's targets
-    (``FusedSoftUpdate``). An agent whose optimiser has no state yet takes ``Adam.step`` once.
+    The same arithmetic as ``agents.fast_path`` on each agent's tensors, with as few calls as
+    bit-identity allows (each measured equal to the per-agent call, ``tests/unit/test_stacking.py``):
+
+    - clipping (``clip_grad_norms_``): each gradient's norm per agent is one
+      ``torch.linalg.vector_norm`` over the rows of the stacked gradient (the same reduction of
+      the same contiguous row as ``_foreach_norm`` of the agent's slice), each network's norm one
+      more over the ``(N, P)`` norms; the factor ``max_norm / (norm + 1e-6)`` clamped at 1; one
+      ``mul_`` per stacked gradient (an inactive agent's rows are scaled too, and never used);
+    - Adam (``FusedAdamStep``): one ``_foreach_add_`` of every active agent's step counts and one
+      ``_fused_adam_`` per hyperparameter group over every active agent's parameter views and
+      moments, the lists cached per set of active agents. Not one ``_fused_adam_`` over the
+      stacked parameters: its vectorised body and scalar tail round ``exp_avg_sq`` differently,
+      and which elements fall in the tail depends on the tensor's size (measured);
+    - the soft update (``FusedSoftUpdate``): one ``_foreach_lerp_`` over the stacked targets when
+      every agent takes the step at one ``tau`` (elementwise: each slice as alone), else over the
+      active agents' views.
+
+    An agent whose optimiser has no state yet takes ``Adam.step`` once.
     """
 
     def __init__(self, stack: AgentStack, grad_clip: Sequence[float]):
@@ -370,6 +388,19 @@ class _FastSteps(_Steps):
         self.weights = [1.0 - float(a.target_updater.eps) for a in stack.agents]  # FusedSoftUpdate's lerp weight
         self.targets = [[t.data[i] for t, _ in stack.pairs] for i in range(n)]
         self.sources = [[s.data[i] for _, s in stack.pairs] for i in range(n)]
+        self.stacked_targets = [t.data for t, _ in stack.pairs]
+        self.stacked_sources = [s.data for _, s in stack.pairs]
+        self.all_agents = tuple(range(n))
+        self.calls: dict[tuple[int, ...], list[tuple]] = {}  # per active set: the fused Adam calls' lists
+        self.stacked_grads = [stacked for entries in stack.groups for stacked, _ in entries]
+        self.group_sizes = [len(entries) for entries in stack.groups]
+        device = stack.groups[0][0][0].device
+        self.max_norm = torch.tensor(self.grad_clip, device=device).view(n, 1)  # (N, 1), per agent
+        self.one_clip = len(set(self.grad_clip)) == 1
+        # Every agent's Adam step counts, one row per agent: each agent's ``state["step"]`` views its
+        # entry once it has one, so one ``add_`` counts every agent's step (an exact +1, as alone)
+        self.step_counts = torch.zeros(n, sum(self.group_sizes), device=device)
+        self.counted = [False] * n
 
     def _gather(self, i: int) -> list[tuple] | None:
         optim = self.stack.agents[i].optim
@@ -385,68 +416,99 @@ class _FastSteps(_Steps):
                 return None
             group = optim.param_groups[g]
             hyper = (g, group["lr"], *group["betas"], group["weight_decay"], group["eps"])
-            out.append((hyper, params, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
-                        [s["step"] for s in states]))
-        return out
+            out.append((hyper, params, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], states))
+        k = 0
+        for _, _, _, _, states in out:  # its step counts become views of its row of step_counts
+            for state in states:
+                step = state["step"]
+                if step.dim() or step.dtype != self.step_counts.dtype or step.device != self.step_counts.device:
+                    return None
+                self.step_counts[i, k] = step
+                state["step"] = self.step_counts[i, k]
+                k += 1
+        self.counted[i] = True
+        return [(hyper, params, m, v, [s["step"] for s in states]) for hyper, params, m, v, states in out]
+
+    def _calls(self, active: tuple[int, ...]) -> list[tuple]:
+        """The fused Adam calls of ``active`` (all with state): per hyperparameter group, its lists
+        and where each gradient sits (``(g, j, i)``: group, parameter, agent)."""
+        calls = self.calls.get(active)
+        if calls is None:
+            by_hyper: dict[tuple, list[list]] = {}
+            for i in active:
+                for g, (hyper, params, m, v, steps) in enumerate(self.adam[i]):
+                    lists = by_hyper.setdefault(hyper, [[], [], [], [], []])
+                    for acc, items in zip(lists, (params, [(g, j, i) for j in range(len(params))], m, v, steps),
+                                          strict=True):
+                        acc += items
+            calls = [(hyper, *lists) for hyper, lists in by_hyper.items()]
+            rows = None if active == self.all_agents else torch.tensor(active, device=self.step_counts.device)
+            self.calls[active] = calls = (calls, rows)
+        return calls
 
     @torch.no_grad()
     def step(self, active: list[int]) -> None:
+        active = tuple(active)
+        if not active:
+            self._zero()
+            return
+        self._clip()
         views = self._grad_views()
-        self._clip(views, active)
-        calls: dict[tuple, list[list]] = {}
-        for i in active:
-            if self.adam[i] is None:
-                self.adam[i] = self._gather(i)
+        fresh = [i for i in active if self.adam[i] is None]
+        for i in fresh:
+            self.adam[i] = self._gather(i)
             if self.adam[i] is None:  # no state yet (or a feature the fused call lacks): Adam.step
                 self._adam_step(i, views)
                 self.adam[i] = self._gather(i)
-                continue
-            for g, (hyper, params, m, v, steps) in enumerate(self.adam[i]):
-                lists = calls.setdefault(hyper, [[], [], [], [], []])
-                for acc, items in zip(lists, (params, [views[g][j][i] for j in range(len(params))], m, v, steps),
-                                      strict=True):
-                    acc += items
-        for (_, lr, beta1, beta2, weight_decay, eps), (params, grads, m, v, steps) in calls.items():
-            torch._foreach_add_(steps, 1)
-            torch._fused_adam_(params, grads, m, v, [], steps, amsgrad=False, lr=lr, beta1=beta1, beta2=beta2,
-                               weight_decay=weight_decay, eps=eps, maximize=False, grad_scale=None, found_inf=None)
-        if calls:
+                active = tuple(j for j in active if j != i)
+        if active:
+            calls, rows = self._calls(active)
+            if rows is None:
+                self.step_counts.add_(1)
+            else:
+                self.step_counts.index_add_(0, rows, torch.ones(len(active), self.step_counts.shape[1],
+                                                                device=self.step_counts.device))
+            for (_, lr, beta1, beta2, weight_decay, eps), params, where, m, v, state_steps in calls:
+                grads = [views[g][j][i] for g, j, i in where]
+                torch._fused_adam_(params, grads, m, v, [], state_steps, amsgrad=False, lr=lr, beta1=beta1,
+                                   beta2=beta2, weight_decay=weight_decay, eps=eps, maximize=False, grad_scale=None,
+                                   found_inf=None)
             self.short_steps += 1
         self._zero()
+        self._soft_update(tuple(i for i in range(self.stack.n_agents) if i in set(active) or i in fresh))
+
+    def _soft_update(self, stepped: tuple[int, ...]) -> None:
+        if stepped == self.all_agents and len(set(self.weights)) == 1:
+            torch._foreach_lerp_(self.stacked_targets, self.stacked_sources, self.weights[0])
+            return
         by_weight: dict[float, tuple[list, list]] = {}
-        for i in active:
+        for i in stepped:
             targets, sources = by_weight.setdefault(self.weights[i], ([], []))
             targets += self.targets[i]
             sources += self.sources[i]
         for weight, (targets, sources) in by_weight.items():
             torch._foreach_lerp_(targets, sources, weight)
 
-    def _clip(self, views, active: list[int]) -> None:
-        """``clip_grad_norms_`` of every active agent's networks, in one pass of each op."""
-        if not active:
-            return
-        flat, sizes = [], []
-        for i in active:
-            for group in views:
-                flat += [g[i] for g in group]
-                sizes.append(len(group))
-        norms = torch.stack(torch._foreach_norm(flat, 2.0))
-        totals = torch.stack(torch._foreach_norm(list(torch.split(norms, sizes)), 2.0))
-        n_groups = len(views)
-        clips = {self.grad_clip[i] for i in active}
-        if len(clips) == 1:  # the separate run's expression: max_norm / (total + 1e-6)
-            factors = torch.clamp(clips.pop() / (totals + 1e-6), max=1.0)
+    def _clip(self) -> None:
+        """``clip_grad_norms_`` of every agent's networks, on the stacked gradients."""
+        grads = []
+        for stacked in self.stacked_grads:
+            if stacked.grad is None:
+                raise RuntimeError("AgentStack: a stacked parameter got no gradient")
+            grads.append(stacked.grad)
+        norms = torch.stack([torch.linalg.vector_norm(g.flatten(1), 2.0, dim=1) for g in grads], 1)  # (N, P)
+        totals = torch.stack([torch.linalg.vector_norm(part, 2.0, dim=1)
+                              for part in torch.split(norms, self.group_sizes, 1)], 1)  # (N, G)
+        if self.one_clip:  # the separate run's expression: max_norm / (total + 1e-6)
+            factors = torch.clamp(self.grad_clip[0] / (totals + 1e-6), max=1.0)
         else:  # Tensor.__rtruediv__ is reciprocal() * scalar; the same per agent
-            max_norm = torch.tensor([self.grad_clip[i] for i in active for _ in range(n_groups)],
-                                    dtype=totals.dtype, device=totals.device)
-            factors = torch.clamp((totals + 1e-6).reciprocal() * max_norm, max=1.0)
-        factors = factors.view(len(active), n_groups)
-        index = torch.tensor(active, device=factors.device)
-        for g, entries in enumerate(self.stack.groups):
-            scale = torch.ones(self.stack.n_agents, dtype=factors.dtype, device=factors.device)
-            scale[index] = factors[:, g]
-            for stacked, _ in entries:
-                stacked.grad.mul_(scale.view(-1, *([1] * (stacked.grad.dim() - 1))))
+            factors = torch.clamp((totals + 1e-6).reciprocal() * self.max_norm, max=1.0)
+        k = 0
+        for g, size in enumerate(self.group_sizes):
+            scale = factors[:, g]
+            for grad in grads[k:k + size]:
+                grad.mul_(scale.view(-1, *([1] * (grad.dim() - 1))))
+            k += size
 
     def _adam_step(self, i: int, views) -> None:
         """Agent ``i``'s ``Adam.step`` (its first: it creates the state), on its gradient views."""

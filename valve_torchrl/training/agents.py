@@ -474,7 +474,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
             tensors.append(out)
         for k in range(n_max):
             mask = (counts > k).to(tensors[0].device)
-            yield update(mask, *(t[k] for t in tensors)), mask
+            yield update([i for i in range(n) if n_updates[i] > k], *(t[k] for t in tensors)), mask
         return
     for k in range(n_max):
         batches = {i: rbs[i].sample(batch_size) for i in range(n) if n_updates[i] > k}
@@ -487,7 +487,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
                 out[i] = b.get(key)
             tensors.append(out)
         mask = (counts > k).to(tensors[0].device)
-        yield update(mask, *tensors), mask
+        yield update(sorted(batches), *tensors), mask
 
 
 def _export(agent, keep, cfg: TrainConfig, action_spec, face: dict, path: Path) -> Path:
