@@ -5,7 +5,8 @@ For each N (default 1, 2, 4, 8, 16, 32), in a fresh subprocess (so its peak RSS 
 - **agent-updates/s** of the stacked update (``agents.stacking.make_agents_update``, batch 64 per
   agent, the paper's networks, compiled as ``agent.compile`` does), N updates per call, for both
   ``train.agents_matmul`` modes; the reference is today's single-agent update
-  (``agents.builder.make_update``), measured in the same subprocess;
+  (``agents.builder.make_update``), timed interleaved with them in the same subprocess (15
+  rounds, the median of each), so each N's ratio to it is a same-run ratio;
 - **agent env-frames/s** and **agent-updates/s of training**: frames and updates of every agent
   over the wall time of a graded curriculum at ``--scale`` (0.1: 843 episodes per agent), run
   through ``run_training`` as the train app runs it;
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import resource
 import subprocess
 import sys
@@ -43,8 +45,8 @@ def _batch(lead: tuple) -> list:
             torch.zeros(*lead, BATCH, 1, dtype=torch.bool), torch.zeros(*lead, BATCH, 1, dtype=torch.bool)]
 
 
-def _updates_per_s(n: int, matmul: str | None, compile: bool, seconds: float) -> float:
-    """Agent-updates/s: ``matmul`` None is the single agent's own update (the reference)."""
+def _update_call(n: int, matmul: str | None, compile: bool):
+    """``(call, agent-updates per call)``: ``matmul`` None is the single agent's own update (the reference)."""
     import torch
 
     from valve_torchrl.agents.builder import make_agent, make_update
@@ -53,6 +55,7 @@ def _updates_per_s(n: int, matmul: str | None, compile: bool, seconds: float) ->
     from valve_torchrl.envs.valve_env import ValveEnv
 
     spec = ValveEnv(batch_size=[1]).action_spec_unbatched
+    n = 1 if matmul is None else n
     agents = []
     for i in range(n):
         torch.manual_seed(i)
@@ -66,16 +69,31 @@ def _updates_per_s(n: int, matmul: str | None, compile: bool, seconds: float) ->
         call = lambda: stacked(None, *batch)  # noqa: E731
     for _ in range(20):  # compile and warm up
         call()
-    calls, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(20):
-            call()
-        calls += 20
-    return calls * (n if matmul else 1) / (time.perf_counter() - t0)
+    return call, n
 
 
-def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dict:
-    """Everything measured for ``n`` agents (this process: ``--one N``)."""
+def _updates_per_s(calls: dict, seconds: float, rounds: int = 15) -> dict[str, float]:
+    """Agent-updates/s of each ``(call, per_call)``, timed interleaved: ``rounds`` rounds in which
+    each call runs for ``seconds / rounds`` in turn; the median round per call. Interleaving
+    gives each its share of a load that changes under the run (the machine is shared)."""
+    rates: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(rounds):
+        for name, (call, per_call) in calls.items():
+            done, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < seconds / rounds:
+                for _ in range(10):
+                    call()
+                done += 10
+            rates[name].append(done * per_call / (time.perf_counter() - t0))
+    return {name: statistics.median(r) for name, r in rates.items()}
+
+
+def one(n: int, mode: str, scale: float, matmul: str, compile: bool, seconds: float) -> dict:
+    """What is measured for ``n`` agents in ``mode`` (this process: ``--one N --mode M``).
+
+    One stacking mode a process: Dynamo caches the stacked update's graph by its code object and,
+    with the update's tensor-only guards, a second stack of the same shapes in the same process
+    would run the first one's graph (a ``per_agent`` graph timed as ``batched``)."""
     from hydra import compose, initialize_config_dir
 
     from valve_torchrl.config import CONF_DIR
@@ -84,12 +102,13 @@ def one(n: int, scale: float, matmul: str, compile: bool, seconds: float) -> dic
     from valve_torchrl.training.curriculum import run_training
 
     setup(1)  # as training runs (threads: 1): two OpenMP threads on a shared machine spin-wait
-    out = {"n_agents": n, "updates_per_s": {}}
-    if n == 1:
-        out["updates_per_s"]["single"] = _updates_per_s(1, None, compile, seconds)
-    for mode in ("per_agent", "batched"):
-        out["updates_per_s"][mode] = _updates_per_s(n, mode, compile, seconds)
-    if scale > 0:
+    out = {"n_agents": n}
+    # The single agent's update is the reference of every N, timed interleaved with the stacks
+    calls = {"single": _update_call(1, None, compile), mode: _update_call(n, mode, compile)}
+    out["updates_per_s"] = _updates_per_s(calls, 2 * seconds)
+    out["ratio_to_single"] = {mode: out["updates_per_s"][mode] / out["updates_per_s"]["single"]}
+    out["load_average"] = list(os.getloadavg())
+    if scale > 0 and mode == matmul:
         over = ["curriculum=graded", f"curriculum.budget_scale={scale}", "seed=0", "train.progress=false",
                 "logger=none", f"train.agents={n}", f"train.agents_matmul={matmul}", f"agent.compile={compile}"]
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -125,36 +144,48 @@ def main() -> dict:
     parser.add_argument("--no-compile", dest="compile", action="store_false")
     parser.add_argument("--seconds", type=float, default=3.0, help="timing of each update measurement")
     parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--mode", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one is not None:
-        print(json.dumps(one(args.one, args.scale, args.matmul, args.compile, args.seconds)))
+        print(json.dumps(one(args.one, args.mode, args.scale, args.matmul, args.compile, args.seconds)))
         return {}
     load_before = os.getloadavg()
     rows = []
     for n in args.agents:
         scale = args.scale if args.curriculum_agents is None or n in args.curriculum_agents else 0
-        cmd = [sys.executable, __file__, "--one", str(n), "--scale", str(scale), "--matmul", args.matmul,
-               "--seconds", str(args.seconds), *([] if args.compile else ["--no-compile"])]
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
-        done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-        if done.returncode:
-            sys.exit(f"N = {n} failed:\n{done.stderr[-3000:]}")
-        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
-        print(json.dumps(rows[-1]), flush=True)
-    ref = next((r["updates_per_s"]["single"] for r in rows if r["n_agents"] == 1), None)
-    print(f"\n{'N':>3s} {'upd/s single':>12s} {'upd/s per_agent':>15s} {'upd/s batched':>13s} "
-          f"{'train upd/s':>11s} {'frames/s':>9s} {'curric. s':>9s} {'RSS MB':>7s}")
+        row = {"n_agents": n, "updates_per_s": {}, "ratio_to_single": {}, "single_per_mode": {}}
+        for mode in (args.matmul, *(m for m in ("per_agent", "batched") if m != args.matmul)):
+            cmd = [sys.executable, __file__, "--one", str(n), "--mode", mode, "--scale", str(scale),
+                   "--matmul", args.matmul, "--seconds", str(args.seconds), *([] if args.compile else ["--no-compile"])]
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+            done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+            if done.returncode:
+                sys.exit(f"N = {n} ({mode}) failed:\n{done.stderr[-3000:]}")
+            got = json.loads(done.stdout.strip().splitlines()[-1])
+            print(json.dumps(got), flush=True)
+            row["updates_per_s"][mode] = got["updates_per_s"][mode]
+            row["ratio_to_single"][mode] = got["ratio_to_single"][mode]
+            row["single_per_mode"][mode] = got["updates_per_s"]["single"]
+            row.setdefault("load_average", {})[mode] = got["load_average"]
+            if mode == args.matmul:  # the curriculum and the memory: this mode's process
+                row.update({k: v for k, v in got.items() if k not in ("n_agents", "updates_per_s", "ratio_to_single",
+                                                                       "load_average")})
+                row["updates_per_s"]["single"] = got["updates_per_s"]["single"]
+        rows.append(row)
+    print(f"\n{'N':>3s} {'upd/s single':>12s} {'upd/s per_agent':>15s} {'(x single)':>10s} {'upd/s batched':>13s} "
+          f"{'(x single)':>10s} {'train upd/s':>11s} {'frames/s':>9s} {'curric. s':>9s} {'RSS MB':>7s}")
     for r in rows:
-        u = r["updates_per_s"]
-        print(f"{r['n_agents']:3d} {u.get('single', float('nan')):12.0f} {u['per_agent']:15.0f} {u['batched']:13.0f} "
+        u, x = r["updates_per_s"], r["ratio_to_single"]
+        print(f"{r['n_agents']:3d} {u['single']:12.0f} {u['per_agent']:15.0f} {x['per_agent']:10.2f} "
+              f"{u['batched']:13.0f} {x['batched']:10.2f} "
               f"{r.get('train_updates_per_s', float('nan')):11.0f} {r.get('env_frames_per_s', float('nan')):9.0f} "
               f"{r.get('curriculum_wall_s', float('nan')):9.1f} {r['peak_rss_mb']:7.0f} "
               f"{r['peak_rss_full_replay_bound_mb']:10.0f}")
     by_n = {r["n_agents"]: r for r in rows}
     verdicts = {}
-    if ref and 8 in by_n:
+    if 8 in by_n:  # against the single agent's update timed interleaved in the same process
         for mode in ("per_agent", "batched"):
-            ratio = by_n[8]["updates_per_s"][mode] / ref
+            ratio = by_n[8]["ratio_to_single"][mode]
             verdicts[f"n8_updates_{mode}"] = {"ratio": ratio, "target": 5.0, "verdict": verdict(ratio, 5.0, True)}
     if 32 in by_n:
         rss = by_n[32]["peak_rss_full_replay_bound_mb"] / 1024  # the bound: full replay buffers

@@ -94,6 +94,9 @@ def test_each_stacked_agent_is_its_separate_agent_bit_for_bit(fast):
         # Its checkpoint entries are standalone tensors (a view would save every agent's storage)
         saved = stack.state_dict(i)["loss"]
         assert all(t.untyped_storage().nbytes() == t.numel() * t.element_size() for t in saved.values())
+        # ... its Adam state too: the step counts view one (N, P) tensor in the stack, not in the file
+        steps = [s["step"] for s in stack.state_dict(i)["optim"]["state"].values()]
+        assert all(t.untyped_storage().nbytes() == t.element_size() and t.dim() == 0 for t in steps)
 
 
 def test_the_small_threshold_clips_only_its_own_agent():

@@ -36,9 +36,13 @@ distributional check of ``batched`` is written yet. Neither mode depends on whic
 share the stack.
 
 The clipping, Adam and target steps have a public path (``fast_path=False``: per agent
-``clip_grad_norm_``, ``Adam.step``, TorchRL's ``SoftUpdate``) and a fast path through the same
-private ops as ``agents.fast_path`` (``torch._foreach_norm``, ``torch._fused_adam_``,
-``torch._foreach_lerp_``), each called once for all agents; the two agree bit for bit (tested).
+``clip_grad_norm_``, ``Adam.step``, TorchRL's ``SoftUpdate``) and a fast path with the
+arithmetic of ``agents.fast_path`` in as few calls as bit-identity allows: the clipping norms as
+row norms of the stacked gradients (``torch.linalg.vector_norm(dim=1)``), every agent's Adam step
+counts in one ``(N, P)`` tensor (one ``add_``), one ``torch._fused_adam_`` per parameter group
+over every active agent's views (not over the stacked tensors: the kernel's vectorised body and
+scalar tail round differently, measured), one ``torch._foreach_lerp_`` over the stacked targets;
+the two paths agree bit for bit (tested).
 """
 
 from __future__ import annotations
