@@ -153,8 +153,8 @@ def test_agents_with_caps_terms_are_their_separate_runs(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, *caps, "train.agents=2"]), tmp_path / "batched")
     run_training(app_cfg("train", [*TINY, *caps, "seed=1"]), tmp_path / "single")
     assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
-    first = rows(tmp_path / "single" / "metrics.csv")[-1]
-    assert float(first["loss_caps_temporal"]) > 0 and float(first["loss_caps_spatial"]) > 0
+    last = rows(tmp_path / "single" / "metrics.csv")[-1]  # the terms entered the loss
+    assert float(last["loss_caps_temporal"]) > 0 and float(last["loss_caps_spatial"]) > 0
 
 
 def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):
