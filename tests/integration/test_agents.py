@@ -147,6 +147,15 @@ def test_the_author_code_reading_keeps_and_stops_each_agent_on_its_own(app_cfg, 
         assert (mine / "policy.pt").stat().st_size == (theirs / "policy.pt").stat().st_size
 
 
+@pytest.mark.slow  # compiling the stacked and the single update: about 30 s
+def test_compiled_agents_are_their_compiled_separate_runs(app_cfg, tmp_path):
+    """agent.compile=true (the default): the stacked fast path's steps against the separate run's."""
+    over = [o for o in TINY if o != "agent.compile=false"]
+    run_training(app_cfg("train", [*over, "agent.compile=true", "train.agents=2"]), tmp_path / "batched")
+    run_training(app_cfg("train", [*over, "agent.compile=true", "seed=1"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
+
+
 def test_agents_with_caps_terms_are_their_separate_runs(app_cfg, tmp_path):
     """Both CAPS terms in the stacked actor loss (eager), the spatial draws from each agent's stream."""
     caps = ["agent.caps.lambda_t=0.5", "agent.caps.lambda_s=0.5", "agent.caps.sigma_s=0.04"]
