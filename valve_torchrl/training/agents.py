@@ -10,7 +10,7 @@ recipe for N agents:
   as its separate run builds it (so its networks start the same), then stacked
   (``agents.stacking``): one compiled update for all N, per-agent Adam, clipping and targets;
 - **per-agent RNG streams**: what a separate run draws from the global RNG after building its
-  agent (exploration noise, replay indices) agent ``i`` draws from a ``torch.Generator`` that
+  agent (exploration noise, replay indices, CAPS's spatial perturbations) agent ``i`` draws from a ``torch.Generator`` that
   starts from that same state, in the same order;
 - **per-agent replay**: one ``TensorDictReplayBuffer`` per agent (its own ``LazyTensorStorage``,
   its sampler drawing from the agent's stream), one block of indices per agent per batch;
@@ -195,23 +195,16 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 
 
-#: What the stack trains only at these values, by key (the paper's DDPG, observation, action and
-#: reading): TD3's delayed actor phase, SAC's temperature and CAPS's terms are update phases that
-#: ``agents.stacking`` does not stack yet, and the other observation kinds, action maps and the
-#: author-code reading (its env switches, its linear head, its keep rule) have no bit-identity
-#: test under the stack. Refused rather than half supported; each a Hydra multirun job meanwhile.
+#: What the stack trains only at these values, by key: TD3's delayed actor phase and SAC's
+#: temperature are update phases that ``agents.stacking`` does not stack yet. Refused rather than
+#: half supported; each a Hydra multirun job meanwhile. The env-side switches (``obs=`` kinds,
+#: ``action=`` maps, the wear weights, every key of the author-code readings: the actor's linear
+#: head, the command map, the reset, the observation normalisation, the error integral, the valve
+#: model, ``train.keep``) are trained by the stack, each agent its separate run, bit for bit
+#: (``tests/integration/test_agents.py``): they live in the env, in each agent's own modules
+#: (its actor's layers, its noise, its keep rule) or in the shapes of every agent alike.
 STACK_ONLY = {
     "algo.name": "ddpg",
-    "obs.name": "paper",
-    "action.name": "absolute",
-    "agent.actor.head": "tanh",
-    "env.reset": "rest",
-    "env.command_map": "affine",
-    "env.obs_norm": True,
-    "env.error_integral": "continuous",
-    "valve.clip": True,
-    "valve.boundary": "stick",
-    "train.keep": "last",
 }
 
 
@@ -228,11 +221,15 @@ def check_stackable(plan: TrainPlan) -> None:
         other = {key: _get(stage_cfg, key) for key, only in STACK_ONLY.items() if _get(stage_cfg, key) != only}
         if other:
             named = ", ".join(f"{key}={value!r} (only {STACK_ONLY[key]!r})" for key, value in other.items())
-            raise ConfigError(f"train.agents > 1 trains the paper's DDPG only for now: {named}; train these as "
+            raise ConfigError(f"train.agents > 1 trains DDPG only for now: {named}; train these as "
                               "separate runs (a Hydra multirun, -m seed=...)")
-        if caps_enabled(stage_cfg.agent.caps):
-            raise ConfigError("agent.caps: CAPS's terms are not stacked over agents yet (train.agents > 1); "
-                              "set agent.caps.lambda_t and agent.caps.lambda_s to 0, or train separate runs")
+        # CAPS stacks bit for bit in eager mode only: compiled, Inductor fuses the backward of the
+        # terms' per-sample norms over (N, B) otherwise than over one agent's (B,), a last-bit
+        # difference in the gradients (measured, tests/unit/test_stacking.py). Refused, not inexact.
+        if caps_enabled(stage_cfg.agent.caps) and stage_cfg.agent.compile:
+            raise ConfigError("agent.caps with agent.compile=true: the compiled CAPS terms of stacked agents round "
+                              "differently from a separate run's (train.agents > 1); set agent.compile=false (each "
+                              "agent then equals its eager separate run, bit for bit), or train separate runs")
     if cfg.train.agents_matmul not in MATMULS:
         raise ConfigError(f"train.agents_matmul must be one of {list(MATMULS)}, got {cfg.train.agents_matmul!r}")
     if cfg.agent.warmup_frames:
@@ -345,7 +342,7 @@ def train_agents_stage(
                for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
     bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
                     f"{stages[0].name} x{n}")
-    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile)
+    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile, streams)
 
     # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
     t0 = [time.perf_counter() - s.wall_s for s in states]
@@ -481,7 +478,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
             tensors.append(out)
         for k in range(n_max):
             mask = (counts > k).to(tensors[0].device)
-            yield update(mask, *(t[k] for t in tensors)), mask
+            yield update([i for i in range(n) if n_updates[i] > k], *(t[k] for t in tensors)), mask
         return
     for k in range(n_max):
         batches = {i: rbs[i].sample(batch_size) for i in range(n) if n_updates[i] > k}
@@ -494,7 +491,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
                 out[i] = b.get(key)
             tensors.append(out)
         mask = (counts > k).to(tensors[0].device)
-        yield update(mask, *tensors), mask
+        yield update(sorted(batches), *tensors), mask
 
 
 def _export(agent, keep, cfg: TrainConfig, action_spec, face: dict, path: Path) -> Path:
