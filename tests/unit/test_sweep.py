@@ -139,18 +139,21 @@ def test_every_sweep_composes_at_each_of_its_values(compose_cfg, name):
         params = compose("train", overrides=[f"sweep={name}"], return_hydra_config=True).hydra.sweeper.params
     assert params, name
     parser = OverridesParser.create()
+    counts = []
     for key, spec in params.items():
         (ov,) = parser.parse_overrides([f"{key}={spec}"])
-        values = list(ov.sweep_iterator())
-        assert len(values) >= 2, (key, values)
+        values = list(ov.sweep_iterator()) if ov.is_sweep_override() else [ov.value()]
+        counts.append(len(values))
         for value in values:
             point = compose_cfg("train", [f"sweep={name}", ov.get_key_element() + "=" + _text(value)])
             validate_train(OmegaConf.to_object(point))
-            if key in ("reward", "curriculum"):  # a group: the option's own name
+            if OmegaConf.is_dict(OmegaConf.select(point, key)):  # a group: the option's own name
                 assert point[key].name == value
             else:
                 assert OmegaConf.to_container(OmegaConf.create({"v": OmegaConf.select(point, key)}))["v"] == value
-    if name != "arms":  # the grade-I studies
+    # A sweep varies something; a one-value parameter names its arm in the job folders (reading_author).
+    assert max(counts) >= 2, (name, dict(zip(params, counts, strict=True)))
+    if cfg.curriculum.name == "single" and "curriculum" not in params and name != "arms":  # the grade-I studies
         assert cfg.grade.name == "I_1"
 
 
