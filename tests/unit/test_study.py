@@ -71,7 +71,8 @@ def write_job(root: Path, sweep: str, num: int, overrides: list[str], config: di
     ov = [*overrides, f"seed={seed}", f"sweep={sweep}", "curriculum.budget_scale=0.2", "resume=True", "threads=1",
           "train.progress=False"]
     (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(ov))
-    (d / "training.json").write_text(json.dumps({"curriculum": "graded", "seed": seed, "stages": []}))
+    (d / "training.json").write_text(json.dumps({"curriculum": "graded", "seed": seed, "stages": [],
+                                                 "wall_s": 100.0 + 10 * seed}))
     if policy:
         (d / "policy.pt").write_bytes(b"x")
     return d
@@ -185,6 +186,7 @@ def test_medians_fronts_and_the_goal_by_hand(study):
     assert list(agg["arms"]) == sorted([A, B, C])
     a = agg["arms"][A]
     assert a["seeds"] == [0, 1, 2] and a["own_valve"] == "clipped" and list(a["valves"]) == ["clipped"]
+    assert a["train_wall_s"]["values"] == [100.0, 110.0, 120.0]
     e2 = a["valves"]["clipped"]["experiments"]["expt2_benchmark"]
     assert e2["metrics"]["iae"]["median"] == 35.0 and e2["metrics"]["iae"]["q25"] == 32.5
     assert e2["front"]["iae_ratio"]["values"] == pytest.approx([30 / 50, 35 / 50, 45 / 50])

@@ -220,7 +220,7 @@ def study_aggregate(study: Mapping[str, Any]) -> dict[str, Any]:
     -------
     dict
         ``arms``: ``{arm: {"seeds", "n", "own_valve", "reading", "budget_scale", "curriculum",
-        "runs": [{"name", "seed"}], "valves": {valve: {"experiments": {experiment: {"metrics":
+        "train_wall_s" (quartiles of training.json's wall time, s), "runs": [{"name", "seed"}], "valves": {valve: {"experiments": {experiment: {"metrics":
         {metric: quartiles}, "front": {"iae_ratio": quartiles, "travel_ratio": quartiles,
         "beyond": {"count", "n"}, "not_placed": [...]}, "points": [{"name", "seed", "iae",
         "valve_travel"}]}}, "terminations": {"count", "n", "names"}, "goal": verdict,
@@ -279,6 +279,7 @@ def study_aggregate(study: Mapping[str, Any]) -> dict[str, Any]:
         arms[arm] = {"seeds": [r["seed"] for r in runs], "n": len(runs), "own_valve": own,
                      "reading": first.get("reading"), "budget_scale": first.get("budget_scale"),
                      "curriculum": first.get("curriculum"), "key": first.get("key"),
+                     "train_wall_s": quartiles([r.get("train_wall_s") for r in runs]),
                      "runs": [{"name": r["name"], "seed": r["seed"]} for r in runs], "valves": valves}
     used = [v for v in VALVES if any(v in a["valves"] for a in arms.values())]
     return {"study": study.get("study"), "experiments": experiments, "valves": {v: VALVES[v] for v in used},

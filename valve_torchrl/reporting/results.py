@@ -526,8 +526,9 @@ def load_study(study_dir: str | Path, experiments: Sequence[str] = study_analysi
         for valve in study_valves_of(cfg):
             valves[valve] = True
             evals[valve] = metrics(study_eval_dir(study_dir, run.rel, valve), RL, trace=True)
+        wall = (read_json(run.run_dir / "training.json") or {}).get("wall_s")
         out_runs.append({"arm": run.arm, "key": run.key, "seed": run.seed, "name": run.rel,
-                         "policy": str(run.policy), **cfg, "evals": evals})
+                         "policy": str(run.policy), "train_wall_s": wall, **cfg, "evals": evals})
     pid = {v: metrics(study_dir / "eval" / PID / v, PID, trace=False) for v in valves}
     fronts = {v: load_fronts(study_dir / "frontier" / v, experiments) for v in valves}
     return {"study": str(study_dir), "experiments": list(experiments), "runs": out_runs, "pid": pid,

@@ -106,11 +106,11 @@ def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
                                                                 med(e[expt]["metrics"]["valve_travel"]))),
                      med(e1["overshoot_pct"]), med(e1["settling_time_s"]), med(e1["tail_travel"]),
                      f"{v['terminations']['count']}/{v['terminations']['n']}",
-                     verdict_cell(v["goal"]), verdict_cell(v["picture"])])
+                     verdict_cell(v["goal"]), verdict_cell(v["picture"]), med(a.get("train_wall_s") or {"median": None})])
     return lines + markdown_table(
         ["rank", "arm", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
          "Expt-1 overshoot %", "Expt-1 settling s", "Expt-1 last-500 s travel %", "terminations",
-         "issue 15 goal", "issue 14 Expt-1 picture"], rows)
+         "issue 15 goal", "issue 14 Expt-1 picture", "training s (median)"], rows)
 
 
 def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[str]:
