@@ -101,14 +101,14 @@ def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
         def med(q):
             return fmt_number(q["median"])
 
-        rows.append([str(i + 1), _arm_cell(r["arm"], a), a["own_valve"], str(a["n"]),
+        rows.append([str(i + 1), _arm_cell(r["arm"], a), fmt_number(a["budget_scale"]), a["own_valve"], str(a["n"]),
                      *(x for expt in RANK_EXPERIMENTS for x in (med(e[expt]["front"]["iae_ratio"]),
                                                                 med(e[expt]["metrics"]["valve_travel"]))),
                      med(e1["overshoot_pct"]), med(e1["settling_time_s"]), med(e1["tail_travel"]),
                      f"{v['terminations']['count']}/{v['terminations']['n']}",
                      verdict_cell(v["goal"]), verdict_cell(v["picture"]), med(a.get("train_wall_s") or {"median": None})])
     return lines + markdown_table(
-        ["rank", "arm", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
+        ["rank", "arm", "budget", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
          "Expt-1 overshoot %", "Expt-1 settling s", "Expt-1 last-500 s travel %", "terminations",
          "issue 15 goal", "issue 14 Expt-1 picture", "training s (median)"], rows)
 
