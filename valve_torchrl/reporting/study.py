@@ -209,7 +209,8 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
 
     IAE against valve travel (both axes log): the front as a line (held past its largest travel,
     dotted), the paper's PID and Capaci as in the frontier run, each arm's seeds one marker and
-    colour. Returns the PNG written, or None when no arm was evaluated on `valve`.
+    colour (a run with no valve travel cannot sit on the log axis and is left out of the panel).
+    Returns the PNG written, or None when no arm was evaluated on `valve`.
     """
     arms = [(arm, a) for arm, a in agg["arms"].items() if valve in a["valves"]]
     if not arms:
@@ -238,7 +239,7 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
                    if p["iae"] is not None and p["valve_travel"]]
             if pts:
                 ax.plot([p["valve_travel"] for p in pts], [p["iae"] for p in pts], MARKERS[i % len(MARKERS)],
-                        color=COLORS[i % len(COLORS)], ms=7, alpha=0.85, ls="none", label=f"{arm} ({len(pts)})")
+                        color=COLORS[i % len(COLORS)], ms=7, alpha=0.85, ls="none", label=f"{arm} ({a['n']} seeds)")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("valve travel (%)")
