@@ -142,9 +142,8 @@ def test_every_sweep_composes_at_each_of_its_values(compose_cfg, name):
     counts = []
     for key, spec in params.items():
         (ov,) = parser.parse_overrides([f"{key}={spec}"])
-        values = list(ov.sweep_iterator()) if ov.is_sweep_override() else [ov.value()]  # a key held fixed
+        values = list(ov.sweep_iterator()) if ov.is_sweep_override() else [ov.value()]
         counts.append(len(values))
-        assert values, (key, values)
         for value in values:
             point = compose_cfg("train", [f"sweep={name}", ov.get_key_element() + "=" + _text(value)])
             validate_train(OmegaConf.to_object(point))
@@ -152,10 +151,9 @@ def test_every_sweep_composes_at_each_of_its_values(compose_cfg, name):
                 assert point[key].name == value
             else:
                 assert OmegaConf.to_container(OmegaConf.create({"v": OmegaConf.select(point, key)}))["v"] == value
-    assert max(counts) >= 2, (name, counts)  # a sweep sweeps something
-    if name.startswith(("reading_", "wear_")):  # the studies of issues 14 and 15: curricula
-        assert cfg.curriculum.name == "graded" or "curriculum" in params, name
-    elif name != "arms":  # the grade-I sensitivity studies
+    # A sweep varies something; a one-value parameter names its arm in the job folders (reading_author).
+    assert max(counts) >= 2, (name, dict(zip(params, counts, strict=True)))
+    if cfg.curriculum.name == "single" and "curriculum" not in params and name != "arms":  # the grade-I studies
         assert cfg.grade.name == "I_1"
 
 

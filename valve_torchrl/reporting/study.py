@@ -101,16 +101,16 @@ def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
         def med(q):
             return fmt_number(q["median"])
 
-        rows.append([str(i + 1), _arm_cell(r["arm"], a), a["own_valve"], str(a["n"]),
+        rows.append([str(i + 1), _arm_cell(r["arm"], a), fmt_number(a["budget_scale"]), a["own_valve"], str(a["n"]),
                      *(x for expt in RANK_EXPERIMENTS for x in (med(e[expt]["front"]["iae_ratio"]),
                                                                 med(e[expt]["metrics"]["valve_travel"]))),
                      med(e1["overshoot_pct"]), med(e1["settling_time_s"]), med(e1["tail_travel"]),
                      f"{v['terminations']['count']}/{v['terminations']['n']}",
-                     verdict_cell(v["goal"]), verdict_cell(v["picture"])])
+                     verdict_cell(v["goal"]), verdict_cell(v["picture"]), med(a.get("train_wall_s") or {"median": None})])
     return lines + markdown_table(
-        ["rank", "arm", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
+        ["rank", "arm", "budget", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
          "Expt-1 overshoot %", "Expt-1 settling s", "Expt-1 last-500 s travel %", "terminations",
-         "issue 15 goal", "issue 14 Expt-1 picture"], rows)
+         "issue 15 goal", "issue 14 Expt-1 picture", "training s (median)"], rows)
 
 
 def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[str]:
@@ -209,7 +209,8 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
 
     IAE against valve travel (both axes log): the front as a line (held past its largest travel,
     dotted), the paper's PID and Capaci as in the frontier run, each arm's seeds one marker and
-    colour. Returns the PNG written, or None when no arm was evaluated on `valve`.
+    colour (a run with no valve travel cannot sit on the log axis and is left out of the panel).
+    Returns the PNG written, or None when no arm was evaluated on `valve`.
     """
     arms = [(arm, a) for arm, a in agg["arms"].items() if valve in a["valves"]]
     if not arms:
@@ -238,7 +239,7 @@ def plot_study_fronts(agg: Mapping[str, Any], valve: str, out_png: str | Path,
                    if p["iae"] is not None and p["valve_travel"]]
             if pts:
                 ax.plot([p["valve_travel"] for p in pts], [p["iae"] for p in pts], MARKERS[i % len(MARKERS)],
-                        color=COLORS[i % len(COLORS)], ms=7, alpha=0.85, ls="none", label=f"{arm} ({len(pts)})")
+                        color=COLORS[i % len(COLORS)], ms=7, alpha=0.85, ls="none", label=f"{arm} ({a['n']} seeds)")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("valve travel (%)")
