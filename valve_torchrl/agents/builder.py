@@ -64,7 +64,7 @@ from valve_torchrl.config import AgentConfig, AlgoConfig, ExplorationConfig
 from valve_torchrl.registry import ConfigError, Registry
 
 __all__ = ["ACTORS", "ALGORITHMS", "DDPG_KEYS", "TRANSITION_KEYS", "Agent", "UpdatePhase", "compiled",
-           "make_agent", "make_update", "update_fn"]
+           "forget_graphs_unless", "make_agent", "make_update", "update_fn"]
 
 #: The batch entries the three losses read, in the order the update takes them.
 TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
@@ -419,11 +419,36 @@ def update_fn(phases, loss_names, keys, optim, target_updater, grad_clip: float,
     return update
 
 
+#: The run configuration that torch.compile's caches in this process were filled for.
+_GRAPHS_OF: list[str | None] = [None]
+
+
+def forget_graphs_unless(signature: str) -> bool:
+    """Clear torch.compile's caches unless they hold the graphs of ``signature``; whether it did.
+
+    Dynamo keeps a compiled graph on the code object of the function it compiled, and the fast
+    path keeps only its tensor guards (:func:`compiled`), so the loss modules' Python constants
+    (CAPS's weights, gamma, TD3's smoothing noise) are not checked when a graph is reused. Two
+    runs in one process (the jobs a joblib worker runs one after another, an Optuna search's
+    trials, a test session) with other constants would run the first run's graphs: the CAPS
+    screen of 2026-12-16 trained its lambda_t = 100 arm with lambda_t = 10 that way. So each run
+    calls this first with its configuration (seed aside): another configuration clears the
+    caches (``torch.compiler.reset``), the same one (the seeds of a sweep) keeps them.
+    """
+    if _GRAPHS_OF[0] is not None and _GRAPHS_OF[0] != signature:
+        torch.compiler.reset()
+        _GRAPHS_OF[0] = signature
+        return True
+    _GRAPHS_OF[0] = signature
+    return False
+
+
 def compiled(forward: Callable, compile: bool, *, tensor_guards: bool, cpp_wrapper: bool = True) -> Callable:
     """``forward`` under ``torch.compile`` as the update compiles it (``forward`` itself if not ``compile``).
 
     Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
-    whole stage, and its default guards cost as much as the compiled forward itself. The C++
+    whole run, and its default guards cost as much as the compiled forward itself (a run with
+    other Python state first clears the caches: :func:`forget_graphs_unless`). The C++
     wrapper calls the graph's kernels from C++ instead of Python: about 20 % more updates/s
     for twice the compile time (once per process), with the same kernels and the same numbers.
     """

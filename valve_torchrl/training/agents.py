@@ -51,7 +51,7 @@ from typing import Any
 import torch
 from torchrl.data import RandomSampler
 
-from valve_torchrl.agents.builder import make_agent
+from valve_torchrl.agents.builder import forget_graphs_unless, make_agent
 from valve_torchrl.agents.caps import caps_enabled
 from valve_torchrl.agents.export import export_face
 from valve_torchrl.agents.fast_path import fast_path_enabled
@@ -150,6 +150,7 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     stages = [plan_stages(run.plan) for run in runs]
     typed = runs[0].plan.cfg
     check_stackable(plan)
+    forget_graphs_unless(plan.graph_signature)  # another run's compiled graphs would be reused
     if typed.threads:
         torch.set_num_threads(typed.threads)
     dirs = [out_dir / run.name for run in runs]

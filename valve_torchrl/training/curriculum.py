@@ -34,7 +34,7 @@ from typing import Any
 import torch
 from torchrl.data.replay_buffers.samplers import Sampler
 
-from valve_torchrl.agents.builder import ACTORS, ALGORITHMS
+from valve_torchrl.agents.builder import ACTORS, ALGORITHMS, forget_graphs_unless
 from valve_torchrl.agents.ddpg import ACTOR_HEADS, EXPLORATION
 from valve_torchrl.config import ConfigError, TrainConfig, validate_train
 from valve_torchrl.controllers.policy_io import policy_io
@@ -131,6 +131,7 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
     out_dir = Path(out_dir)
     typed = plan.cfg
     stages = plan_stages(plan)
+    forget_graphs_unless(plan.graph_signature)  # another run's compiled graphs would be reused
     if typed.threads:  # 1 by default: the small networks lose more to thread hand-offs than they gain
         torch.set_num_threads(typed.threads)
     single = typed.curriculum.stages is None

@@ -6,6 +6,7 @@ training stack (TorchRL's collectors and losses): the evaluate app does not need
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
 from valve_torchrl.config import TrainConfig
@@ -38,6 +39,18 @@ class TrainPlan:
     stage_cfgs: list[TrainConfig]
     resolved: dict
     agents: list[AgentRun] = field(default_factory=list)
+
+    #: Keys of ``resolved`` that no compiled graph sees: the seed and how the run is kept.
+    NOT_COMPILED = ("seed", "resume", "init_from", "train", "logger", "threads", "hydra")
+
+    @property
+    def graph_signature(self) -> str:
+        """The run's configuration without :attr:`NOT_COMPILED`, as JSON: runs of one sweep that
+        differ only in seed share it (``agents.builder.forget_graphs_unless``)."""
+        kept = {k: v for k, v in self.resolved.items() if k not in self.NOT_COMPILED}
+        train = self.resolved.get("train", {})
+        kept["train"] = {k: train.get(k) for k in ("agents", "agents_matmul")}  # the stack's graphs
+        return json.dumps(kept, sort_keys=True, default=str)
 
 
 @dataclass
