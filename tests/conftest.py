@@ -1,8 +1,8 @@
-"""Shared test helpers: Hydra compose for the apps' configs, on a clean GlobalHydra."""
-
-from __future__ import annotations
+"""Shared test helpers: Hydra compose for the apps' configs, on a clean GlobalHydra; a scripted policy.pt."""
 
 import os
+import warnings
+from pathlib import Path
 
 import pytest
 import torch
@@ -37,3 +37,33 @@ def app_cfg():
     a ``TrainPlan``, an ``EvaluationPlan``, a ``StabilityConfig`` or a ``ReportConfig``."""
     yield lambda config_name, overrides=None: _composed(config_name, overrides, convert=True)
     GlobalHydra.instance().clear()
+
+
+class ScriptedPolicy(torch.nn.Module):
+    """A fixed (y, e, int e) -> % map with a sample time, standing in for a trained policy.pt.
+
+    (This module has no ``from __future__ import annotations``: TorchScript reads the class's
+    annotations, and cannot resolve them as strings.)"""
+
+    agent_dt: float
+
+    def __init__(self, gain: float):
+        super().__init__()
+        self.agent_dt = 1.0
+        self.gain = gain
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return (13.1 + self.gain * obs[..., 1:2] + 0.01 * obs[..., 2:3]).clamp(0.0, 100.0)
+
+
+@pytest.fixture
+def scripted_policy():
+    """``scripted_policy(path, gain=2.0)`` -> path: :class:`ScriptedPolicy` saved as TorchScript there."""
+
+    def save(path, gain: float = 2.0) -> Path:
+        with warnings.catch_warnings():  # torch 2.13 deprecates jit.script; policy.pt is TorchScript
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.jit.script(ScriptedPolicy(gain)).save(str(path))
+        return Path(path)
+
+    return save

@@ -3,11 +3,9 @@
 import csv
 import json
 import math
-import warnings
 
 import numpy as np
 import pytest
-import torch
 
 from valve_torchrl.analysis.frontier import non_dominated
 from valve_torchrl.config import ConfigError
@@ -19,30 +17,12 @@ SHORT = ["experiment=expt2_benchmark", "sim.duration=300", "frontier.named=[pid]
 GRID = ["frontier.grid.Kp=[0.3,1.5,6.0]", "frontier.grid.Ki=[0.002,0.02]"]
 
 
-class ScriptedPolicy(torch.nn.Module):
-    """A fixed (y, e, int e) -> % map with a sample time, standing in for a trained policy.pt."""
-
-    agent_dt: float
-
-    def __init__(self, gain: float):
-        super().__init__()
-        self.agent_dt = 1.0
-        self.gain = gain
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        u = 13.1 + self.gain * obs[..., 1:2] + 0.01 * obs[..., 2:3]
-        return u.clamp(0.0, 100.0)
 
 
-def _policy(path, gain):
-    with warnings.catch_warnings():  # torch 2.13 deprecates jit.script; policy.pt is TorchScript
-        warnings.simplefilter("ignore", DeprecationWarning)
-        torch.jit.script(ScriptedPolicy(gain)).save(str(path))
-    return path
 
 
-def test_grid_run_writes_fronts_and_matches_single_runs(app_cfg, tmp_path):
-    pols = [_policy(tmp_path / f"p{i}.pt", g) for i, g in enumerate((0.5, 3.0))]
+def test_grid_run_writes_fronts_and_matches_single_runs(app_cfg, tmp_path, scripted_policy):
+    pols = [scripted_policy(tmp_path / f"p{i}.pt", g) for i, g in enumerate((0.5, 3.0))]
     cfg = app_cfg("frontier", [*SHORT, *GRID, f"policies=[{pols[0]},{pols[1]}]"])
     out = tmp_path / "run"
     result = run_frontier(cfg, out)

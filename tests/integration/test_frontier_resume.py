@@ -10,11 +10,9 @@ import os
 import shutil
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
-import torch
 
 from valve_torchrl.frontier_evaluation import run_frontier
 
@@ -28,17 +26,6 @@ class Interrupt(Exception):
     pass
 
 
-class ScriptedPolicy(torch.nn.Module):
-    """A fixed (y, e, int e) -> % map with a sample time, standing in for a trained policy.pt."""
-
-    agent_dt: float
-
-    def __init__(self):
-        super().__init__()
-        self.agent_dt = 1.0
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return (13.1 + 2.0 * obs[..., 1:2] + 0.01 * obs[..., 2:3]).clamp(0.0, 100.0)
 
 
 def test_a_frontier_killed_while_drawing_leaves_no_frontier_json(app_cfg, tmp_path, monkeypatch):
@@ -53,13 +40,11 @@ def test_a_frontier_killed_while_drawing_leaves_no_frontier_json(app_cfg, tmp_pa
     assert (tmp_path / "frontier.csv").is_file() and not (tmp_path / "frontier.json").exists()
 
 
-def test_make_reproduce_frontier_continues_a_killed_experiment(tmp_path):
+def test_make_reproduce_frontier_continues_a_killed_experiment(tmp_path, scripted_policy):
     repro = tmp_path / "reproduce"
     shutil.copytree(FIXTURE, repro)
     policy = repro / "train" / "policy.pt"
-    with warnings.catch_warnings():  # torch 2.13 deprecates jit.script; policy.pt is TorchScript
-        warnings.simplefilter("ignore", DeprecationWarning)
-        torch.jit.script(ScriptedPolicy()).save(str(policy))
+    scripted_policy(policy)
     os.utime(policy, (0, 0))  # trained before the fixture's results
     for done in ("eval", "stability"):
         (repro / done / ".done").touch()

@@ -13,11 +13,9 @@ import shutil
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import pytest
-import torch
 
 from valve_torchrl.reporting.report import build_report
 
@@ -28,17 +26,6 @@ TINY = "FRONTIER_ARGS=frontier.grid.Kp=[0.05,1.5] frontier.grid.Ki=[0.001,0.01] 
        "frontier.named=[pid]"
 
 
-class ScriptedPolicy(torch.nn.Module):
-    """A fixed (y, e, int e) -> % map with a sample time, standing in for a trained policy.pt."""
-
-    agent_dt: float
-
-    def __init__(self):
-        super().__init__()
-        self.agent_dt = 1.0
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return (13.1 + 2.0 * obs[..., 1:2] + 0.01 * obs[..., 2:3]).clamp(0.0, 100.0)
 
 
 def make(tmp_path, *args):
@@ -53,13 +40,11 @@ def snapshot(folder: Path) -> dict[Path, tuple[bytes, int]]:
     return {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def test_frontier_step_runs_what_is_missing_skips_the_rest_and_refuses_a_newer_policy(tmp_path):
+def test_frontier_step_runs_what_is_missing_skips_the_rest_and_refuses_a_newer_policy(tmp_path, scripted_policy):
     repro = tmp_path / "reproduce"
     shutil.copytree(FIXTURE, repro)
     policy = repro / "train" / "policy.pt"
-    with warnings.catch_warnings():  # torch 2.13 deprecates jit.script; policy.pt is TorchScript
-        warnings.simplefilter("ignore", DeprecationWarning)
-        torch.jit.script(ScriptedPolicy()).save(str(policy))
+    scripted_policy(policy)
     hour_ago = time.time() - 3600
     os.utime(policy, (hour_ago, hour_ago))  # trained before the fixture's results ...
     for p in (repro / "frontier").rglob("*"):  # ... which are now, whenever the checkout was made
