@@ -68,6 +68,11 @@ def _stacked(fast: bool, matmul: str = "per_agent"):
     agents = [_agent(seed, fast) for seed in SEEDS]
     stack = stack_agents(agents, matmul)
     update = make_agents_update(stack, CLIPS, compile=False)
+    return stack, [torch.stack(x) for x in _run_rows(update)]
+
+
+def _run_rows(update) -> list[list[torch.Tensor]]:
+    """The stacked ``update`` over ACTIVE's rows: per agent, the losses of each update it took."""
     losses = [[] for _ in SEEDS]
     for k, row in enumerate(ACTIVE):
         tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
@@ -75,7 +80,7 @@ def _stacked(fast: bool, matmul: str = "per_agent"):
         for i, on in enumerate(row):
             if on:
                 losses[i].append(torch.stack([o[i] for o in out]))
-    return stack, [torch.stack(x) for x in losses]
+    return losses
 
 
 @pytest.mark.parametrize("fast", [True, False])
@@ -241,13 +246,7 @@ def test_caps_terms_stack_each_agent_with_its_own_draws():
     stack = stack_agents(agents)
     assert stack.loss_names == ("loss_actor", "loss_value", "loss_caps_temporal", "loss_caps_spatial")
     update = make_agents_update(stack, CLIPS, compile=compile, streams=streams)
-    losses = [[] for _ in SEEDS]
-    for k, row in enumerate(ACTIVE):
-        tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
-        out = update(torch.tensor(row, dtype=torch.bool), *tensors)
-        for i, on in enumerate(row):
-            if on:
-                losses[i].append(torch.stack([o[i] for o in out]))
+    losses = _run_rows(update)
     for i, (agent, ref_losses, rng) in enumerate(reference):
         torch.testing.assert_close(_flat(stack.agents[i]), _flat(agent), rtol=0, atol=0, msg=f"agent {i}")
         torch.testing.assert_close(torch.stack(losses[i]), ref_losses, rtol=0, atol=0, msg=f"agent {i} losses")
