@@ -1,13 +1,14 @@
 # @package _global_
 # Issue 15 screen, third round: the screen's best observation (obs=history, recipe=wear_aware) with
-# the wear reward at the weights that bracket its travel: history moves the valve about 0.8 % an
-# agent step, so 0.1 prices that at 0.08 and 0.3 at 0.25 a step (obs=paper, at about 6 % a step,
-# stopped at 0.3 and was unchanged at 0.03). DDPG, graded curriculum, 3 seeds (run as train.agents=3).
+# the wear reward at weights that bracket its travel: history moves the valve about 0.8 % an agent
+# step, so 0.01 prices that at 0.008 a step and 0.3 at 0.25 (obs=paper, at about 6 % a step, stopped
+# at 0.3 and was unchanged at 0.03). DDPG, graded curriculum, 3 seeds (run as train.agents=3; the
+# lead ran 0.1 and 0.3 first, then 0.01 and 0.03 into train/wear_history_reward_low/).
 defaults:
   - override /curriculum: graded
   - override /obs: history
 hydra:
   sweeper:
     params:
-      reward.travel_weight: 0.1,0.3
+      reward.travel_weight: 0.01,0.03,0.1,0.3
       seed: 0,1,2
