@@ -160,6 +160,28 @@ def test_arms_are_the_overrides_minus_the_seed_and_the_config_decides(study):
                                                   "wear_confirm/0_recipe:wear_aware+seed:2"}
 
 
+def test_one_arm_at_two_budgets_is_two_arms_named_by_their_budgets(tmp_path):
+    """A screen's arm and its full-budget confirmation read alike but for the budget: two arms, each
+    named with its budget; two configs that differ otherwise keep the sha1 in their names."""
+    write_job(tmp_path, "wear_obs", 0, ["obs=history"], {"obs.name": "history"}, 0)
+    write_job(tmp_path, "wear_obs_full", 0, ["obs=history"], {"obs.name": "history", "curriculum.budget_scale": 1.0}, 0)
+    write_job(tmp_path, "wear_obs_full", 1, ["obs=history"], {"obs.name": "history", "curriculum.budget_scale": 1.0}, 1)
+    for d in (tmp_path / "train" / "wear_obs_full").iterdir():  # what the full-budget sweep left as its sweep
+        ov = [o.replace("sweep=wear_obs_full", "sweep=wear_obs") for o in yaml.safe_load((d / ".hydra" / "overrides.yaml").read_text())]
+        (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(ov))
+    by_arm = {}
+    for r in L.find_training_runs(tmp_path / "train", arm_by="overrides"):
+        by_arm.setdefault(r.arm, []).append(r.seed)
+    assert by_arm == {"wear_obs: obs=history @ budget 0.2": [0], "wear_obs: obs=history @ budget 1": [0, 1]}
+    # Same budget, another config (a key the overrides do not show): the sha1 tells them apart
+    write_job(tmp_path, "wear_obs_x", 0, ["obs=history"], {"obs.name": "history", "agent.tau": 0.01}, 5)
+    d = next((tmp_path / "train" / "wear_obs_x").iterdir())
+    ov = [o.replace("sweep=wear_obs_x", "sweep=wear_obs") for o in yaml.safe_load((d / ".hydra" / "overrides.yaml").read_text())]
+    (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(ov))
+    arms = {r.arm for r in L.find_training_runs(tmp_path / "train", arm_by="overrides")}
+    assert len(arms) == 3 and all(re.fullmatch(r"wear_obs: obs=history \[[0-9a-f]{6}\]", a) for a in arms)
+
+
 def test_the_seeds_study_keeps_its_arms(tmp_path):
     """Without arm_by, arms stay training.json's curriculum (the seeds study's graded/direct)."""
     d = write_job(tmp_path, "s", 0, ["curriculum=direct"], {}, 3)

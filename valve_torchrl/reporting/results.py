@@ -293,13 +293,26 @@ def find_training_runs(root: str | Path, arm_by: str = "curriculum") -> list[Tra
         first: dict[str, str] = {}
         for r in sorted(runs, key=lambda r: (r.seed, r.rel)):
             first.setdefault(r.key, r.arm)
+        # Same words, another config: the budget tells them apart when it differs (a screen and its
+        # full-budget confirmation, "wear_obs: obs=history @ budget 0.2"), else the config's sha1
+        keys_of: dict[str, list[str]] = {}
+        for k, name in first.items():
+            keys_of.setdefault(name, []).append(k)
+        budget = {r.key: _budget_of(r.run_dir) for r in runs}
         taken: dict[str, str] = {}
-        for k, name in sorted(first.items(), key=lambda kv: kv[1]):
-            if name in taken.values():  # same words, another config (cannot happen within one conf/)
-                name = f"{name} [{k[:6]}]"
-            taken[k] = name
+        for name, keys in keys_of.items():
+            by_budget = len({budget[k] for k in keys}) == len(keys)
+            for k in keys:
+                taken[k] = name if len(keys) == 1 else (f"{name} @ budget {budget[k]:g}" if by_budget
+                                                        else f"{name} [{k[:6]}]")
         runs = [TrainingRun(taken[r.key], r.seed, r.run_dir, r.policy, r.key, r.rel) for r in runs]
     return sorted(runs, key=lambda r: (r.arm, r.seed))
+
+
+def _budget_of(run_dir: Path) -> float:
+    """A job's ``curriculum.budget_scale`` from its ``.hydra/config.yaml`` (1 when it has none)."""
+    cfg = yaml.safe_load((Path(run_dir) / ".hydra" / "config.yaml").read_text()) or {}
+    return float((cfg.get("curriculum") or {}).get("budget_scale", 1.0))
 
 
 def _stability_margins(doc: dict) -> dict[str, Any]:
