@@ -38,7 +38,8 @@ or without CAPS; TD3 and SAC do not yet (their phases would have to be stacked t
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import types
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -380,7 +381,8 @@ def update_fn(phases, loss_names, keys, optim, target_updater, grad_clip: float,
                 total = total + term
             return (total, *(term.detach() for term in losses), *((td.get("td_error"),) if scores else ()))
 
-        return compiled(forward, compile, tensor_guards=tensor_guards, cpp_wrapper=cpp_wrapper)
+        return compiled(forward, compile, tensor_guards=tensor_guards, cpp_wrapper=cpp_wrapper,
+                        role=("phase", phase.loss_names, phase.groups))
 
     def clip(groups) -> None:
         if fused_clip:
@@ -443,7 +445,8 @@ def forget_graphs_unless(signature: str) -> bool:
     return False
 
 
-def compiled(forward: Callable, compile: bool, *, tensor_guards: bool, cpp_wrapper: bool = True) -> Callable:
+def compiled(forward: Callable, compile: bool, *, tensor_guards: bool, cpp_wrapper: bool = True,
+             role: Hashable | None = None) -> Callable:
     """``forward`` under ``torch.compile`` as the update compiles it (``forward`` itself if not ``compile``).
 
     Guards only on tensors (shapes, dtypes): the loss module's Python state is fixed for the
@@ -451,10 +454,31 @@ def compiled(forward: Callable, compile: bool, *, tensor_guards: bool, cpp_wrapp
     other Python state first clears the caches: :func:`forget_graphs_unless`). The C++
     wrapper calls the graph's kernels from C++ instead of Python: about 20 % more updates/s
     for twice the compile time (once per process), with the same kernels and the same numbers.
+
+    ``role`` names what this forward computes among the forwards of one code object in one run
+    (an update's phases): each role runs on a code object of its own. Dynamo keeps its graphs on
+    the code object, and tensor guards alone drop the check of which ``torch.compile`` wrapper
+    (and which closure) a graph was compiled for, so two closures of one function on tensors of
+    the same shapes share one graph: until this role, TD3's compiled actor phase ran its critic
+    phase's graph (the actor never stepped; the critics stepped twice per update).
     """
     if not compile:
         return forward
     options = {"cpp_wrapper": cpp_wrapper}
     if tensor_guards:
         options["guard_filter_fn"] = torch.compiler.keep_tensor_guards_unsafe
+    if role is not None:
+        forward = _with_own_code(forward, role)
     return torch.compile(forward, dynamic=False, options=options)
+
+
+#: (code object, role) -> the code object a role's forwards run on (one per role, kept across runs).
+_CODES: dict[tuple, types.CodeType] = {}
+
+
+def _with_own_code(forward: Callable, role: Hashable) -> Callable:
+    """``forward`` (a plain function) on the code object of ``role`` (:func:`compiled`)."""
+    code = _CODES.setdefault((forward.__code__, role), forward.__code__.replace())
+    out = types.FunctionType(code, forward.__globals__, forward.__name__, forward.__defaults__, forward.__closure__)
+    out.__kwdefaults__, out.__qualname__ = forward.__kwdefaults__, forward.__qualname__
+    return out
