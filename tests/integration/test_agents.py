@@ -166,6 +166,53 @@ def test_agents_with_caps_terms_are_their_separate_runs(app_cfg, tmp_path):
     assert float(last["loss_caps_temporal"]) > 0 and float(last["loss_caps_spatial"]) > 0
 
 
+def test_td3_agents_are_their_separate_runs(app_cfg, tmp_path):
+    """algo=td3 (eager): two critics, the smoothing noise from each agent's stream, the delayed
+    actor; both agents equal their separate runs (every metrics.csv row, every checkpoint tensor)."""
+    over = [*TINY, "algo=td3"]
+    run_training(app_cfg("train", [*over, "train.agents=2", "seed=4"]), tmp_path / "batched")
+    for i, seed in enumerate((4, 5)):
+        run_training(app_cfg("train", [*over, f"seed={seed}"]), tmp_path / f"single{seed}")
+        assert_same_run(tmp_path / "batched" / f"{i}_seed:{seed}", tmp_path / f"single{seed}")
+    last = rows(tmp_path / "single5" / "metrics.csv")[-1]  # TD3's losses, both phases ran
+    assert {"loss_actor", "loss_qvalue"} <= set(last) and float(last["loss_qvalue"]) > 0
+
+
+def test_td3_agents_with_caps_terms_are_their_separate_runs(app_cfg, tmp_path):
+    """CAPS in TD3's delayed actor phase (eager): the spatial draws after the smoothing noise, each
+    from the agent's own stream, only on its actor updates."""
+    caps = ["algo=td3", "agent.caps.lambda_t=0.5", "agent.caps.lambda_s=0.5", "agent.caps.sigma_s=0.04"]
+    run_training(app_cfg("train", [*TINY, *caps, "train.agents=2"]), tmp_path / "batched")
+    run_training(app_cfg("train", [*TINY, *caps, "seed=1"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
+    last = rows(tmp_path / "single" / "metrics.csv")[-1]
+    assert float(last["loss_caps_temporal"]) > 0 and float(last["loss_caps_spatial"]) > 0
+
+
+@pytest.mark.slow  # compiling the stacked and the single TD3 phases: about 40 s
+def test_compiled_td3_agents_are_their_compiled_separate_runs(app_cfg, tmp_path):
+    over = [o for o in TINY if o != "agent.compile=false"]
+    run_training(app_cfg("train", [*over, "algo=td3", "agent.compile=true", "train.agents=2"]), tmp_path / "batched")
+    run_training(app_cfg("train", [*over, "algo=td3", "agent.compile=true", "seed=1"]), tmp_path / "single")
+    assert_same_run(tmp_path / "batched" / "1_seed:1", tmp_path / "single")
+
+
+def test_a_killed_td3_run_resumes_every_agent_to_the_uninterrupted_result(app_cfg, tmp_path):
+    """The actor delay keeps each agent's rhythm across a resume (its update count, checkpointed)."""
+    over = [*TINY, "algo=td3", "algo.policy_delay=3", "train.agents=2"]
+    run_training(app_cfg("train", over), tmp_path / "whole")
+
+    def kill(counters):
+        if all(c["episodes"] == 5 for c in counters):
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    for d in ("0_seed:0", "1_seed:1"):
+        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
+
+
 def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, "++train.axes={reward.scale:[1,30]}"]), tmp_path / "batched")  # ints: floats
     run_training(app_cfg("train", [*TINY, "reward.scale=30.0"]), tmp_path / "single")
@@ -229,9 +276,9 @@ def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, k
 
 
 @pytest.mark.parametrize(("override", "key"), [
-    ("algo=td3", "algo.name"),
     ("algo=sac", "algo.name"),
     ("agent.caps.lambda_t=0.5 agent.compile=true", "agent.caps"),
+    ("algo=td3 agent.caps.lambda_t=0.5 agent.compile=true", "agent.caps"),
 ])
 def test_what_the_stack_does_not_do_yet_is_refused_naming_the_key(override, key, app_cfg, tmp_path):
     """What the stacked update does not run yet: refused under train.agents > 1 (no half support),

@@ -21,7 +21,9 @@ from valve_torchrl.agents.stacking import (
     make_agents_update,
     stack_agents,
 )
+from valve_torchrl.agents.td3 import TARGET_NOISE_KEY
 from valve_torchrl.config import AgentConfig, CAPSConfig, ConfigError, ExplorationConfig
+from valve_torchrl.config.schemas import TD3AlgoConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.plan import agent_points
 
@@ -76,8 +78,9 @@ def _run_rows(update) -> list[list[torch.Tensor]]:
     losses = [[] for _ in SEEDS]
     for k, row in enumerate(ACTIVE):
         tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
-        out = update(torch.tensor(row, dtype=torch.bool), *tensors)
+        out, ran = update(torch.tensor(row, dtype=torch.bool), *tensors)
         for i, on in enumerate(row):
+            assert ran[:, i].tolist() == [bool(on)] * len(out)  # one phase: every loss, for the agents taking it
             if on:
                 losses[i].append(torch.stack([o[i] for o in out]))
     return losses
@@ -255,3 +258,116 @@ def test_caps_terms_stack_each_agent_with_its_own_draws():
     assert all(float(ref[1][:, 3].min()) > 0 for ref in reference)
     with pytest.raises(ValueError, match="streams"):
         make_agents_update(stack, CLIPS, compile=False)
+
+
+# TD3 stacked: two critics (TD3Loss's ensemble dim first, the agents' second), the smoothing noise
+# from each agent's stream, the actor phase on every policy_delay-th update of each agent's own count
+TD3 = TD3AlgoConfig(policy_delay=2)
+FIRST_UPDATES = (0, 1, 0)  # agent 1 resumes after one update: its actor phase falls on other updates
+
+
+def _td3_agent(seed: int, fast: bool):
+    torch.manual_seed(seed)
+    return make_agent(CFG, ExplorationConfig(), SPEC, fast_path=fast, algo=TD3)
+
+
+def _td3_separate(fast: bool, compile: bool = False):
+    """Each TD3 agent alone (make_update, the global RNG): per update it took, its losses (None where
+    a phase did not run), and where its RNG ended."""
+    out = []
+    for i, seed in enumerate(SEEDS):
+        torch._dynamo.reset()
+        agent = _td3_agent(seed, fast)
+        update = make_update(agent, CLIPS[i], compile=compile, first_update=FIRST_UPDATES[i])
+        losses = [update(*_batch(i, k)) for k, row in enumerate(ACTIVE) if row[i]]
+        out.append((agent, losses, torch.get_rng_state()))
+    return out
+
+
+def _td3_stacked(fast: bool, compile: bool = False):
+    torch._dynamo.reset()
+    agents, streams = [], []
+    for seed in SEEDS:
+        agents.append(_td3_agent(seed, fast))
+        streams.append(torch.Generator())
+        streams[-1].set_state(torch.get_rng_state())  # as training.agents._stream starts it
+    stack = stack_agents(agents)
+    update = make_agents_update(stack, CLIPS, compile=compile, streams=streams, first_updates=FIRST_UPDATES)
+    losses = [[] for _ in SEEDS]
+    for k, row in enumerate(ACTIVE):
+        tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
+        out, ran = update(torch.tensor(row, dtype=torch.bool), *tensors)
+        for i, on in enumerate(row):
+            if on:
+                losses[i].append(tuple(o[i] if ran[j, i] else None for j, o in enumerate(out)))
+            else:
+                assert not ran[:, i].any()
+    return stack, streams, losses
+
+
+def _assert_td3_equal(reference, stack, streams, losses):
+    for i, (agent, ref_losses, rng) in enumerate(reference):
+        torch.testing.assert_close(_flat(stack.agents[i]), _flat(agent), rtol=0, atol=0, msg=f"agent {i}")
+        assert len(losses[i]) == len(ref_losses)
+        for mine, theirs in zip(losses[i], ref_losses, strict=True):
+            assert [m is None for m in mine] == [t is None for t in theirs]
+            for m, t in zip(mine, theirs, strict=True):
+                if t is not None:
+                    assert torch.equal(m, t), f"agent {i}"
+        ref_state, state = agent.optim.state_dict()["state"], stack.agents[i].optim.state_dict()["state"]
+        assert set(state) == set(ref_state)
+        for key in ref_state:
+            assert float(state[key]["step"]) == float(ref_state[key]["step"])
+            for name in ("exp_avg", "exp_avg_sq"):
+                torch.testing.assert_close(state[key][name], ref_state[key][name], rtol=0, atol=0)
+        assert torch.equal(streams[i].get_state(), rng), f"agent {i}: its stream drew what its separate run drew"
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_each_stacked_td3_agent_is_its_separate_agent_bit_for_bit(fast):
+    reference = _td3_separate(fast)
+    stack, streams, losses = _td3_stacked(fast)
+    _assert_td3_equal(reference, stack, streams, losses)
+    # The delay ran on each agent's own count: the actor phase ran on some updates only
+    for i, (_, ref_losses, _) in enumerate(reference):
+        actor = [lo[0] is not None for lo in ref_losses]
+        assert any(actor) and not all(actor), f"agent {i}"
+    # The critics' stacked parameters: (2 critics, N agents, ...), each agent's (2, ...) slice contiguous
+    key = next(k for k in stack.loss.state_dict() if k.startswith("qvalue_network_params."))
+    stacked = stack.loss.state_dict(keep_vars=True)[key]
+    assert stacked.shape[:2] == (2, len(SEEDS)) and stack.agent_dim(stacked) == 1
+    mine = stack.agents[1].loss.state_dict(keep_vars=True)[key]
+    assert mine.is_contiguous() and mine.data_ptr() == stacked.data[:, 1].data_ptr()
+
+
+def test_the_stacked_td3_loss_is_td3loss_on_the_noise_it_draws():
+    """StackedTD3Loss.value_loss (the copy with the noise given) against TorchRL's TD3Loss.value_loss
+    on the same draw: loss and every metadata tensor equal."""
+    agent = _td3_agent(0, True)
+    stacked, _ = agent.loss_factory(agent.networks)
+    batch = TensorDict(dict(zip(DDPG_KEYS, _batch(0, 0), strict=True)), [32])
+    torch.manual_seed(11)
+    ref_loss, ref_meta = agent.loss.value_loss(batch)
+    torch.manual_seed(11)
+    batch.set(TARGET_NOISE_KEY, torch.randn_like(batch.get("action")))
+    loss, meta = stacked.value_loss(batch)
+    assert torch.equal(loss, ref_loss)
+    assert set(meta) == set(ref_meta) and all(torch.equal(meta[k], ref_meta[k]) for k in meta)
+    batch.set(TARGET_NOISE_KEY, torch.full_like(batch.get("action"), 5.0))  # clipped at noise_clip: another target
+    assert not torch.equal(stacked.value_loss(batch)[0], ref_loss)
+
+
+@pytest.mark.slow  # compiling two phases, separate and stacked: about 35 s
+def test_compiled_td3_agents_stacked_are_their_compiled_separate_agents():
+    """agent.compile=true: each stacked agent's phases, and its smoothing noise drawn by a compiled
+    draw from its stream (Inductor's generator, as its separate run's compiled critic phase draws
+    it), against its compiled separate agent, bit for bit. The separate agents' actors step (the
+    phases compile one graph each: ``agents.builder.compiled``'s ``role``)."""
+    reference = _td3_separate(True, compile=True)
+    stack, streams, losses = _td3_stacked(True, compile=True)
+    _assert_td3_equal(reference, stack, streams, losses)
+    for i, seed in enumerate(SEEDS):
+        untrained = _td3_agent(seed, True)
+        moved = [not torch.equal(a, b) for a, b in zip(reference[i][0].param_groups[0], untrained.param_groups[0],
+                                                         strict=True)]
+        assert all(moved), f"agent {i}: the compiled actor phase stepped the actor"

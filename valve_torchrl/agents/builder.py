@@ -29,11 +29,14 @@ CAPS (``agent.caps``) adds its terms to the phase holding the actor loss, for ev
 
 Other seams: another actor head (``tanh``, or the author-code reading's ``linear``, which SAC refuses):
 ``agents.ddpg.ACTOR_HEADS``. N agents in one process (``agents.stacking``): N agents of one
-algorithm, each built here from its own seed, whose ``networks`` are stacked and whose
-``loss_factory`` builds the algorithm's loss once over the stacked networks (and whose
-``terms_factory`` builds CAPS's terms over them, one mean per agent). DDPG declares them, with
-or without CAPS; TD3 and SAC do not yet (their phases would have to be stacked too), and
-``training.agents`` refuses them under ``train.agents > 1``.
+algorithm, each built here from its own seed, whose ``networks`` are stacked, whose
+``loss_factory`` builds the algorithm's loss once over the stacked networks (TD3: a
+``StackedTD3Loss``, the smoothing noise given per agent), whose ``terms_factory`` builds CAPS's
+terms over them (one mean per agent), and whose ``stack_phases`` gives the update's phases over
+that loss with the random inputs each agent draws from its own stream (``UpdatePhase.draws``).
+DDPG and TD3 declare them, with or without CAPS; SAC does not yet (its temperature and its
+sampled actions would have to be stacked too), and ``training.agents`` refuses it under
+``train.agents > 1``.
 """
 
 from __future__ import annotations
@@ -49,7 +52,12 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.data import Unbounded
 
-from valve_torchrl.agents.caps import CAPSRegularizer, DeterministicAction, make_caps
+from valve_torchrl.agents.caps import (
+    CAPS_PERTURBED_KEY,
+    CAPSRegularizer,
+    DeterministicAction,
+    make_caps,
+)
 from valve_torchrl.agents.ddpg import (
     action_span,
     make_actor,
@@ -60,7 +68,7 @@ from valve_torchrl.agents.ddpg import (
 from valve_torchrl.agents.export import export_policy
 from valve_torchrl.agents.fast_path import FusedAdamStep, clip_grad_norms_
 from valve_torchrl.agents.sac import make_sac_actor, make_sac_loss
-from valve_torchrl.agents.td3 import make_td3_loss
+from valve_torchrl.agents.td3 import TARGET_NOISE_KEY, make_td3_loss
 from valve_torchrl.config import AgentConfig, AlgoConfig, ExplorationConfig
 from valve_torchrl.registry import ConfigError, Registry
 
@@ -94,6 +102,11 @@ class UpdatePhase:
         The soft target update follows it.
     td_error : bool
         Its forward scores the batch (``"td_error"``) for a prioritized sampler.
+    draws : tuple of (key, source key, callable)
+        The random inputs its forward reads when N agents are stacked (``agents.stacking``): the
+        stacked update draws ``batch[key] = draw(batch[source])`` for each agent from that agent's
+        own stream before the forward, where a separate run's loss draws them itself from the
+        global RNG (CAPS's spatial perturbations, TD3's target smoothing noise).
     """
 
     forward: Callable[[TensorDictBase], Mapping]
@@ -103,6 +116,7 @@ class UpdatePhase:
     every: int = 1
     target_update: bool = True
     td_error: bool = True
+    draws: tuple[tuple, ...] = ()
 
 
 @dataclass
@@ -125,9 +139,14 @@ class Agent:
     #: their parameters with ``loss``. ``agents.stacking`` stacks them over agents.
     networks: dict[str, nn.Module] = field(default_factory=dict)
     #: ``loss_factory(networks, reduction) -> (loss, target_updater)``: this agent's loss over
-    #: other networks of the same roles (the stacked ones), with its hyperparameters. ``None``:
-    #: the agent cannot be stacked (its update has phases of its own: TD3, SAC).
+    #: other networks of the same roles (the stacked ones), with its hyperparameters, in the form
+    #: a stacked update runs (TD3: the smoothing noise read from the batch). ``None``: the agent
+    #: cannot be stacked.
     loss_factory: Callable[..., tuple[nn.Module, object]] | None = None
+    #: ``stack_phases(loss, terms) -> phases``: the update's phases over another loss (the
+    #: stacked one) and its added terms (or None), as ``UpdatePhase``s with their ``draws``
+    #: (``clip`` unused: the stack clips each group of ``param_groups``).
+    stack_phases: Callable[[nn.Module, nn.Module | None], tuple[UpdatePhase, ...]] | None = None
     #: ``terms_factory(networks) -> module``: the terms added to the loss's outputs (CAPS), over
     #: other networks of the same roles, each term reduced per agent of a ``(N, B)`` batch
     #: (``agents.caps.CAPSRegularizer(agent_dim=True)``); ``None``: no added terms.
@@ -239,7 +258,21 @@ def _ddpg(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, 
                  param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
                  loss_names=(*names, *caps_names), fast_path=fast_path, phases=phases,
                  networks={"actor": actor, "critic": critic}, loss_factory=loss_factory,
-                 terms_factory=None if caps is None else partial(_stacked_caps, agent=agent, action_spec=action_spec))
+                 terms_factory=None if caps is None else partial(_stacked_caps, agent=agent, action_spec=action_spec),
+                 stack_phases=partial(_ddpg_stack_phases, names=(*names, *caps_names)))
+
+
+def _caps_draws(terms) -> tuple[tuple, ...]:
+    """The spatial term's perturbed observations, drawn per stacked agent (none without the term)."""
+    if terms is None or not getattr(terms, "lambda_s", 0.0) > 0:
+        return ()
+    return ((CAPS_PERTURBED_KEY, "observation", terms.perturb),)
+
+
+def _ddpg_stack_phases(loss, terms, *, names: tuple[str, ...]) -> tuple[UpdatePhase, ...]:
+    """DDPG's one phase over the stacked loss (and CAPS's terms)."""
+    forward = loss if terms is None else _WithCAPS(loss, terms)
+    return (UpdatePhase(forward=forward, loss_names=names, clip=[], draws=_caps_draws(terms)),)
 
 
 def _ddpg_loss(networks: dict[str, nn.Module], reduction: str = "mean", *, gamma: float, tau: float,
@@ -276,9 +309,9 @@ def _td3(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
     actor = ACTORS.get("td3")(action_spec, agent.actor, obs_dim)
     critics = _critics(agent, obs_dim, action_spec.shape[-1], 2)
     half = _half_travel(action_spec)  # algo.policy_noise and noise_clip are in half-travel units under either map
-    loss, target_updater = make_td3_loss(actor, critics, action_spec, agent.gamma, agent.tau,
-                                         policy_noise=algo.policy_noise * half, noise_clip=algo.noise_clip * half,
-                                         loss_function=algo.loss_function, fast_path=fast_path)
+    hyper = dict(gamma=agent.gamma, tau=agent.tau, policy_noise=algo.policy_noise * half,
+                 noise_clip=algo.noise_clip * half, loss_function=algo.loss_function, fast_path=fast_path)
+    loss, target_updater = make_td3_loss(actor, critics, action_spec, **hyper)
     policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
                                      exploration.decay, theta=exploration.theta, dt=agent.dt)
     actor_params = list(loss.actor_network_params.values(True, True))
@@ -286,17 +319,49 @@ def _td3(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
     optim = torch.optim.Adam([{"params": actor_params, "lr": agent.lr_actor},
                               {"params": critic_params, "lr": agent.lr_critic}], fused=True)
     caps, caps_names = _caps_terms(actor, agent, action_spec)
-    actor_forward = _TD3Actor(loss) if caps is None else _WithCAPS(_TD3Actor(loss), caps)
-    phases = (
-        UpdatePhase(forward=_TD3Critic(loss), loss_names=("loss_qvalue",), clip=[critic_params], groups=(1,),
-                    target_update=False, td_error=True),
-        UpdatePhase(forward=actor_forward, loss_names=("loss_actor", *caps_names), clip=[actor_params], groups=(0,),
-                    every=algo.policy_delay, target_update=True, td_error=False),
-    )
+    phases = _td3_phases(loss, caps, caps_names, int(algo.policy_delay), clip=(actor_params, critic_params))
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
                  param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
                  loss_names=("loss_actor", "loss_qvalue", *caps_names), fast_path=fast_path, phases=phases,
-                 signature={"critics": len(critics), "policy_delay": int(algo.policy_delay)})
+                 signature={"critics": len(critics), "policy_delay": int(algo.policy_delay)},
+                 networks={"actor": actor, **{f"critic{i}": c for i, c in enumerate(critics)}},
+                 loss_factory=partial(_td3_loss, action_spec=action_spec, **hyper),
+                 terms_factory=None if caps is None else partial(_stacked_caps, agent=agent, action_spec=action_spec),
+                 stack_phases=partial(_td3_stack_phases, caps_names=caps_names, policy_delay=int(algo.policy_delay)))
+
+
+def _td3_phases(loss, caps, caps_names: tuple[str, ...], policy_delay: int, *, clip=((), ()),
+                stacked: bool = False) -> tuple[UpdatePhase, UpdatePhase]:
+    """TD3's critic phase (every update) and delayed actor phase (then the targets), over ``loss``."""
+    actor_params, critic_params = clip
+    actor_forward = _TD3Actor(loss) if caps is None else _WithCAPS(_TD3Actor(loss), caps)
+    return (
+        UpdatePhase(forward=_TD3Critic(loss), loss_names=("loss_qvalue",), clip=[list(critic_params)], groups=(1,),
+                    target_update=False, td_error=True,
+                    draws=((TARGET_NOISE_KEY, "action", _standard_normal_like),) if stacked else ()),
+        UpdatePhase(forward=actor_forward, loss_names=("loss_actor", *caps_names), clip=[list(actor_params)],
+                    groups=(0,), every=policy_delay, target_update=True, td_error=False,
+                    draws=_caps_draws(caps) if stacked else ()),
+    )
+
+
+def _td3_stack_phases(loss, terms, *, caps_names: tuple[str, ...], policy_delay: int) -> tuple[UpdatePhase, ...]:
+    """TD3's phases over the stacked ``StackedTD3Loss``: the smoothing noise drawn per agent."""
+    return _td3_phases(loss, terms, caps_names, policy_delay, stacked=True)
+
+
+def _standard_normal_like(action: torch.Tensor) -> torch.Tensor:
+    """``N(0, 1)`` like ``action``: the draw ``TD3Loss.value_loss`` makes (``torch.randn_like``)."""
+    return torch.randn_like(action)
+
+
+def _td3_loss(networks: dict[str, nn.Module], reduction: str = "mean", *, action_spec, gamma: float, tau: float,
+              policy_noise: float, noise_clip: float, loss_function: str, fast_path: bool):
+    """The stacked form of TD3's loss (``StackedTD3Loss``) over ``networks``' actor and critics."""
+    critics = [networks[f"critic{i}"] for i in range(sum(role.startswith("critic") for role in networks))]
+    return make_td3_loss(networks["actor"], critics, action_spec, gamma, tau, policy_noise=policy_noise,
+                         noise_clip=noise_clip, loss_function=loss_function, fast_path=fast_path,
+                         reduction=reduction, stacked=True)
 
 
 @ALGORITHMS.register("sac")

@@ -5,26 +5,35 @@ a separate run builds it, and returns an :class:`AgentStack`:
 
 - every ``nn.Linear`` of the agents' networks (``Agent.networks``) becomes one
   :class:`AgentLinear`, whose ``weight`` and ``bias`` carry a leading agent dimension
-  ``(N, ...)``, and the algorithm's own loss (``Agent.loss_factory``: ``DDPGLoss`` today, any
-  TorchRL loss of an ``ALGORITHMS`` builder tomorrow) is built once over the stacked networks,
-  with ``reduction="none"``: it reads a batch of shape ``(N, B)``;
+  ``(N, ...)``, and the algorithm's own loss (``Agent.loss_factory``: ``DDPGLoss``, or TD3's
+  ``StackedTD3Loss``) is built once over the stacked networks, with ``reduction="none"``: it
+  reads a batch of shape ``(N, B)``. A loss with an ensemble of critics (TD3's two) stacks them
+  itself along a leading dimension of its own, so its critic tensors are ``(2, N, ...)``: the
+  ensemble first, because the loss vmaps over it, laid out agent-major in memory so that each
+  agent's ``(2, ...)`` slice is one contiguous block, as in its separate run
+  (``AgentStack.agent_dim``);
 - each agent's own parameters and target parameters become views of the stacked tensors
   (``p.data = stacked[i]``), so every per-agent object stays what a separate run has: its actor
   (collection, validation, export), its loss module's ``state_dict`` (its checkpoint), its
   ``torch.optim.Adam`` (its own moments and step counts), its exploration module;
-- :func:`make_agents_update` is one (compiled) forward and backward for all N agents. The loss
+- :func:`make_agents_update` runs the algorithm's update phases (``Agent.stack_phases``: DDPG's
+  one; TD3's critic phase on every update and actor phase on every ``policy_delay``-th update of
+  each agent's own count), each one (compiled) forward and backward for all N agents. The loss
   of each agent is the mean over its own batch and the objective is their sum, so the gradient
-  that reaches agent ``i``'s parameters is exactly its own loss's. Then, per agent: its
-  gradients clipped by its own norm per network (MATLAB's ``GradientThreshold`` applies to each
-  agent's gradient), its Adam step, its soft target update. An agent with no update left in a
-  block (``active`` false: a separate run would have stored fewer frames and so do fewer
-  updates) keeps its parameters, targets and Adam state exactly.
+  that reaches agent ``i``'s parameters is exactly its own loss's. Then, per agent taking the
+  phase: its gradients clipped by its own norm per network (MATLAB's ``GradientThreshold``
+  applies to each agent's gradient), its Adam step on the phase's parameter groups, its soft
+  target update if the phase has one. What a phase draws at random (CAPS's perturbed
+  observations, TD3's target smoothing noise: ``UpdatePhase.draws``) each agent draws from its
+  own stream before the forward, as its separate run's loss draws it from the global RNG. An
+  agent with no update left in a block (``active`` false: a separate run would have stored
+  fewer frames and so do fewer updates) keeps its parameters, targets and Adam state exactly.
 
 **Equivalence with separate runs.** With ``matmul="per_agent"`` (``train.agents_matmul``, the
 default) every matrix product is the one a separate run computes: ``F.linear`` on the agent's
 own ``(B, in)`` slice and its own weight, the same ATen op on operands of the same shape and
 layout; every other op is elementwise, or a reduction over the agent's own rows. An agent of a
-stacked run is then bit-identical to its separate run (tested, compiled and eager). With
+stacked run is then bit-identical to its separate run (tested, compiled and eager, DDPG and TD3). With
 ``matmul="batched"`` each layer is one ``torch.baddbmm`` over agents: faster, but ATen's batched
 product rounds differently from the single product for some shapes (a CPU ``bmm`` below 400
 multiply-adds runs a plain loop, and a ``(B, K) @ (K, 1)`` product is a BLAS ``gemv`` when single;
@@ -39,7 +48,7 @@ The clipping, Adam and target steps have a public path (``fast_path=False``: per
 ``clip_grad_norm_``, ``Adam.step``, TorchRL's ``SoftUpdate``) and a fast path with the
 arithmetic of ``agents.fast_path`` in as few calls as bit-identity allows: the clipping norms as
 row norms of the stacked gradients (``torch.linalg.vector_norm(dim=1)``), every agent's Adam step
-counts in one ``(N, P)`` tensor (one ``add_``), one ``torch._fused_adam_`` per parameter group
+counts in one ``(N, P)`` tensor per group (one ``add_``), one ``torch._fused_adam_`` per parameter group
 over every active agent's views (not over the stacked tensors: the kernel's vectorised body and
 scalar tail round differently, measured), one ``torch._foreach_lerp_`` over the stacked targets;
 the two paths agree bit for bit (tested).
@@ -58,7 +67,6 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from valve_torchrl.agents.builder import Agent, compiled
-from valve_torchrl.agents.caps import CAPS_PERTURBED_KEY
 
 __all__ = ["MATMULS", "AgentLinear", "AgentStack", "AgentsPolicy", "drawing_from", "make_agents_update",
            "stack_agents", "stack_networks", "standalone_copy"]
@@ -141,6 +149,12 @@ def stack_networks(modules: Sequence[nn.Module], matmul: str = "per_agent") -> n
     return template
 
 
+#: TorchRL's losses with an ensemble of Q networks (``TD3Loss``, ``SACLoss``) keep the ensemble's
+#: parameters stacked along a leading dimension of their own (``vmap`` runs over it): under these
+#: heads of the loss's state dict the agents' dimension is the second, ``(Q, N, ...)``.
+ENSEMBLE_HEADS = ("qvalue_network_params", "target_qvalue_network_params")
+
+
 class AgentStack:
     """N agents behind one batched loss (see the module doc); build it with :func:`stack_agents`.
 
@@ -150,34 +164,56 @@ class AgentStack:
         The per-agent objects (actor, policy, noise, optimiser, loss module), on views.
     loss : nn.Module
         The algorithm's loss over the stacked networks, ``reduction="none"``.
+    phases : tuple of UpdatePhase
+        The update's phases over ``loss`` (``Agent.stack_phases``): what each forward returns,
+        the optimiser groups it steps, its delay, whether the target update follows it, and the
+        random inputs each agent draws for it from its own stream (``UpdatePhase.draws``).
     groups : list of list of (torch.Tensor, list of torch.Tensor)
         Per parameter group (network) of the agents, in the group's order: each stacked
         parameter with a gradient, and the N agents' parameters that view it.
     pairs : list of (torch.Tensor, torch.Tensor)
         Stacked (target, source) pairs of the soft target update.
+
+    The agents' dimension of a stacked tensor is its first, but under ``ENSEMBLE_HEADS``, where
+    it is the second (``(2, N, ...)`` for TD3's two critics: the loss's own ensemble dimension
+    first, as ``TD3Loss`` vmaps over it). Those tensors are laid out in memory agent-major (a
+    transposed ``(N, 2, ...)`` tensor), so that each agent's slice ``t[:, i]`` is one contiguous
+    ``(2, ...)`` block, the layout of its separate run's tensor: its Adam, clipping norms and
+    products then run on operands laid out as alone (:meth:`agent_dim`, :meth:`slice`).
     """
 
     def __init__(self, agents: Sequence[Agent], matmul: str = "per_agent"):
         first = agents[0]
-        if first.loss_factory is None or not first.networks:
-            raise ValueError(f"algo.name: the {type(first.loss).__name__} agent declares no networks or "
-                             "loss_factory, so it cannot be stacked over agents")
+        if first.loss_factory is None or not first.networks or first.stack_phases is None:
+            raise ValueError(f"algo.name: the {type(first.loss).__name__} agent declares no networks, loss_factory "
+                             "or stack_phases, so it cannot be stacked over agents")
         self.agents, self.matmul = list(agents), matmul
         self.loss_names, self.in_keys, self.fast_path = first.loss_names, first.in_keys, first.fast_path
         stacked = {role: stack_networks([a.networks[role] for a in self.agents], matmul) for role in first.networks}
         self.loss, _ = first.loss_factory(stacked, reduction="none")
         #: The terms added to the loss's outputs (CAPS), per agent, or None
         self.terms = first.terms_factory(stacked) if first.terms_factory is not None else None
+        self.phases = tuple(first.stack_phases(self.loss, self.terms))
+        self._dims: dict[int, int] = {}
         self._bind(agents)
 
     @property
     def draws_noise(self) -> bool:
-        """Whether the update draws random numbers (CAPS's spatial term): from each agent's stream."""
-        return self.terms is not None and getattr(self.terms, "lambda_s", 0.0) > 0
+        """Whether the update draws random numbers (CAPS's spatial term, TD3's target smoothing):
+        each agent from its own stream."""
+        return any(phase.draws for phase in self.phases)
 
     @property
     def n_agents(self) -> int:
         return len(self.agents)
+
+    def agent_dim(self, t: torch.Tensor) -> int:
+        """The agents' dimension of the stacked tensor ``t`` (of the loss, or its gradient's)."""
+        return self._dims.get(id(t), 0)
+
+    def slice(self, t: torch.Tensor, i: int, dim: int | None = None) -> torch.Tensor:
+        """Agent ``i``'s view of the stacked tensor ``t`` (``dim``: its agents' dimension)."""
+        return t.select(self.agent_dim(t) if dim is None else dim, i)
 
     def _bind(self, agents: Sequence[Agent]) -> None:
         """Make each agent's targets view the stacked ones (its parameters already do); index them."""
@@ -189,15 +225,22 @@ class AgentStack:
         self.key_of: dict[int, str] = {}
         for key, t in big.items():
             mine = [sd[key] for sd in per_agent]
-            if tuple(t.shape) == (n, *mine[0].shape):  # stacked: each agent views its slice
+            one = tuple(mine[0].shape)
+            dim = 1 if key.partition(".")[0] in ENSEMBLE_HEADS else 0
+            if tuple(t.shape) == (*one[:dim], n, *one[dim:]):  # stacked: each agent views its slice
                 with torch.no_grad():
+                    if dim:  # agent-major in memory: each agent's (Q, ...) slice contiguous, as alone
+                        t.data = t.data.movedim(dim, 0).contiguous().movedim(0, dim)
                     for i, m in enumerate(mine):
-                        if m.data_ptr() != t.data[i].data_ptr():  # a target, cloned by the loss: copy, then view
-                            t.data[i].copy_(m)
-                            m.data = t.data[i]
+                        view = t.data.select(dim, i)
+                        if m.data_ptr() != view.data_ptr():  # cloned by the loss (a target, an ensemble): copy, view
+                            view.copy_(m)
+                            m.data = view
                 self.key_of[id(t)] = key
-            elif tuple(t.shape) != tuple(mine[0].shape):
-                raise ValueError(f"AgentStack: {key} is {tuple(t.shape)} stacked, {tuple(mine[0].shape)} per agent")
+                if dim:
+                    self._dims[id(t)] = dim
+            elif tuple(t.shape) != one:
+                raise ValueError(f"AgentStack: {key} is {tuple(t.shape)} stacked, {one} per agent")
         stacked_by_key = {k: big[k] for k in big if id(big[k]) in self.key_of}
         # Parameter groups, in each agent's group order (the clipping norm sums in that order)
         key_by_agent_param = {id(v): k for k, v in per_agent[0].items()}
@@ -256,85 +299,121 @@ def _standalone(obj):
 
 # ------------------------------------------------------------------------------ the update
 def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: bool,
-                       streams: Sequence[torch.Generator] | None = None) -> Callable:
+                       streams: Sequence[torch.Generator] | None = None,
+                       first_updates: Sequence[int] | None = None) -> Callable:
     """One gradient update of all agents of ``stack`` on a batch of shape ``(N, B)``.
 
     The returned ``update(active, *tensors)`` takes ``active``, an ``(N,)`` bool tensor, or the
-    active agents' indices in ascending order (or None: all), and the tensors of ``stack.in_keys``, each ``(N, B, ...)``; it returns, per name of
-    ``stack.loss_names``, the ``(N,)`` detached per-agent losses (an inactive agent's entry is
-    what its padding batch gives: ignore it). ``grad_clip`` holds each agent's clipping
-    threshold. ``streams`` (one ``torch.Generator`` per agent) is required when the update draws
-    random numbers (``stack.draws_noise``: CAPS's spatial term): each active agent draws its own
-    from its stream, as its separate run draws them from the global RNG at that update (with
-    ``compile``, through a compiled ``randn_like``: Inductor's generator, as the separate run's
-    compiled loss draws them). Build it after any restore.
+    active agents' indices in ascending order (or None: all), and the tensors of ``stack.in_keys``,
+    each ``(N, B, ...)``. It runs the phases of ``stack.phases`` in order, as a separate run's
+    update runs its agent's (``agents.builder.make_update``): a phase runs for the active agents
+    whose update count (``first_updates[i]`` plus the updates agent ``i`` took here) is a
+    multiple of its ``every`` (TD3's delayed actor), steps their parameter groups of the phase,
+    then their soft target update if the phase has one. It returns ``(losses, ran)``: per name of
+    ``stack.loss_names`` the ``(N,)`` detached per-agent losses, and the ``(names, N)`` bool mask
+    of the entries computed for an agent that took that phase (ignore the others: a padding
+    batch's, or a phase the agent did not run). ``grad_clip`` holds each agent's clipping threshold.
+
+    ``streams`` (one ``torch.Generator`` per agent) is required when a phase draws random inputs
+    (``UpdatePhase.draws``: CAPS's spatial perturbations, TD3's target smoothing noise): each
+    agent taking the phase draws its own from its stream, as its separate run's loss draws them
+    from the global RNG at that update (with ``compile``, through a compiled draw: Inductor's
+    generator, as the separate run's compiled loss draws them). Build it after any restore.
     """
-    names, keys, loss, terms = stack.loss_names, stack.in_keys, stack.loss, stack.terms
-    noisy = stack.draws_noise
-    if noisy and (streams is None or len(streams) != stack.n_agents):
-        raise ValueError(f"make_agents_update: agent.caps.lambda_s > 0 draws noise per agent: {stack.n_agents} "
-                         "streams are needed")
-
-    def forward(*tensors):
-        td = TensorDict(dict(zip(keys, tensors[:len(keys)], strict=True)), batch_size=tensors[0].shape[:2])
-        out = loss(td)
-        if terms is not None:
-            if noisy:
-                td.set(CAPS_PERTURBED_KEY, tensors[len(keys)])
-            out = {**dict(out.items()), **terms(td)}
-        # Each agent's loss is the mean over its own batch, as in a separate run; their sum is
-        # the objective, so each agent's parameters get exactly their own loss's gradient.
-        per_agent = [out[name] if out[name].dim() == 1 else out[name].flatten(1).mean(-1) for name in names]
-        total = per_agent[0]
-        for term in per_agent[1:]:
-            total = total + term
-        return (total.sum(), *(term.detach() for term in per_agent))
-
-    fwd = compiled(forward, compile, tensor_guards=stack.fast_path)
+    names, keys = stack.loss_names, stack.in_keys
+    n = stack.n_agents
+    if stack.draws_noise and (streams is None or len(streams) != n):
+        raise ValueError(f"make_agents_update: the update draws random inputs per agent (agent.caps.lambda_s > 0, "
+                         f"or TD3's target smoothing): {n} streams are needed")
+    position = {name: j for j, name in enumerate(names)}
+    steps = []
+    for phase in stack.phases:
+        draw_keys = tuple(key for key, _, _ in phase.draws)
+        fwd = compiled(_phase_forward(phase, (*keys, *draw_keys)), compile, tensor_guards=stack.fast_path,
+                       role=("stacked phase", phase.loss_names, phase.groups))  # a graph per phase
+        draws = [(keys.index(source), compiled(draw, compile, tensor_guards=stack.fast_path))
+                 for _, source, draw in phase.draws]
+        steps.append((phase, fwd, draws, [position[name] for name in phase.loss_names]))
     stepper = (_FastSteps if stack.fast_path else _PublicSteps)(stack, grad_clip)
-    draw = compiled(terms.perturb, compile, tensor_guards=stack.fast_path) if noisy else None
+    counts = [int(c) for c in first_updates] if first_updates is not None else [0] * n
+    if len(counts) != n:
+        raise ValueError(f"first_updates: {len(counts)} counts for {n} agents")
 
-    def update(active: torch.Tensor | Sequence[int] | None, *tensors: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def update(active: torch.Tensor | Sequence[int] | None, *tensors: torch.Tensor):
         if active is None:
-            who = list(range(stack.n_agents))
+            who = list(range(n))
         elif isinstance(active, torch.Tensor):
             who = active.nonzero().flatten().tolist()
         else:  # the active agents' indices, ascending (no device sync)
             who = list(active)
-        if noisy:  # each active agent's draws from its own stream, in its separate run's order
-            obs = tensors[0]
-            perturbed = obs.clone()
-            for i in who:
-                with drawing_from(streams[i]):
-                    perturbed[i] = draw(obs[i])
-            tensors = (*tensors, perturbed)
-        total, *losses = fwd(*tensors)
-        total.backward()
-        stepper.step(who)
-        return tuple(losses)
+        for i in who:
+            counts[i] += 1
+        values: list[torch.Tensor | None] = [None] * len(names)
+        ran = [[False] * n for _ in names]
+        for phase, fwd, draws, where in steps:
+            due = [i for i in who if counts[i] % phase.every == 0]
+            if not due:
+                continue
+            drawn = []
+            for source, draw in draws:  # each agent's draws from its own stream, in its separate run's order
+                base = tensors[source]
+                out = base.clone()
+                for i in due:
+                    with drawing_from(streams[i]):
+                        out[i] = draw(base[i])
+                drawn.append(out)
+            total, *losses = fwd(*tensors, *drawn)
+            total.backward()
+            stepper.step(due, phase.groups, phase.target_update)
+            for j, value in zip(where, losses, strict=True):
+                values[j] = value
+                for i in due:
+                    ran[j][i] = True
+        like = next(v for v in values if v is not None) if any(v is not None for v in values) else None
+        filled = tuple(v if v is not None else torch.zeros_like(like) for v in values) if like is not None else ()
+        return filled, torch.tensor(ran, dtype=torch.bool)
 
     update.stepper = stepper
     return update
 
 
+def _phase_forward(phase, keys: tuple) -> Callable:
+    """The phase's objective on a ``(N, B)`` batch of ``keys``: the sum of the agents' losses, and each
+    agent's losses (``phase.loss_names``), detached."""
+
+    def forward(*tensors):
+        td = TensorDict(dict(zip(keys, tensors, strict=True)), batch_size=tensors[0].shape[:2])
+        out = phase.forward(td)
+        # Each agent's loss is the mean over its own batch, as in a separate run; their sum is
+        # the objective, so each agent's parameters get exactly their own loss's gradient.
+        per_agent = [out[name] if out[name].dim() == 1 else out[name].flatten(1).mean(-1) for name in phase.loss_names]
+        total = per_agent[0]
+        for term in per_agent[1:]:
+            total = total + term
+        return (total.sum(), *(term.detach() for term in per_agent))
+
+    return forward
+
+
 class _Steps:
-    """After the backward: per active agent, clip, Adam step, zero the gradients, soft update."""
+    """After a phase's backward: per agent taking it, clip, Adam step, zero the gradients, soft update."""
 
     def __init__(self, stack: AgentStack, grad_clip: Sequence[float]):
         if len(grad_clip) != stack.n_agents:
             raise ValueError(f"grad_clip: {len(grad_clip)} thresholds for {stack.n_agents} agents")
         self.stack, self.grad_clip = stack, [float(c) for c in grad_clip]
+        self.all_groups = tuple(range(len(stack.groups)))
 
-    def _grad_views(self) -> list[list[list[torch.Tensor]]]:
+    def _grad_views(self, groups: tuple[int, ...]) -> dict[int, list[tuple[torch.Tensor, ...]]]:
         """``views[g][j][i]``: agent ``i``'s gradient of parameter ``j`` of group ``g``."""
-        out = []
-        for entries in self.stack.groups:
+        out = {}
+        for g in groups:
             group = []
-            for stacked, _ in entries:
+            for stacked, _ in self.stack.groups[g]:
                 if stacked.grad is None:
                     raise RuntimeError("AgentStack: a stacked parameter got no gradient")
-                group.append(stacked.grad.unbind(0))
-            out.append(group)
+                group.append(stacked.grad.unbind(self.stack.agent_dim(stacked)))
+            out[g] = group
         return out
 
     def _zero(self) -> None:
@@ -344,134 +423,138 @@ class _Steps:
 
 
 class _PublicSteps(_Steps):
-    """Each active agent alone, through the public calls a separate run's public path makes."""
+    """Each agent alone, through the public calls a separate run's public path makes."""
 
-    def step(self, active: list[int]) -> None:
-        views = self._grad_views()
+    def step(self, active: list[int], groups: tuple[int, ...] | None = None, target_update: bool = True) -> None:
+        groups = self.all_groups if groups is None else tuple(groups)
+        views = self._grad_views(groups)
         for i in active:
             agent = self.stack.agents[i]
-            for g, entries in enumerate(self.stack.groups):
-                for j, (_, params) in enumerate(entries):
+            for g in groups:
+                for j, (_, params) in enumerate(self.stack.groups[g]):
                     params[i].grad = views[g][j][i]
-            for group in agent.param_groups:
-                torch.nn.utils.clip_grad_norm_(group, self.grad_clip[i], foreach=True)
+            for g in groups:
+                torch.nn.utils.clip_grad_norm_(agent.param_groups[g], self.grad_clip[i], foreach=True)
             agent.optim.step()
             agent.optim.zero_grad(set_to_none=True)
-            agent.target_updater.step()
+            if target_update:
+                agent.target_updater.step()
         self._zero()
 
 
 class _FastSteps(_Steps):
-    """The fast path of every active agent in one call of each private op (see the module doc).
+    """The fast path of every agent taking a phase in one call of each private op (see the module doc).
 
     The same arithmetic as ``agents.fast_path`` on each agent's tensors, with as few calls as
     bit-identity allows (each measured equal to the per-agent call, ``tests/unit/test_stacking.py``):
 
     - clipping (``clip_grad_norms_``): each gradient's norm per agent is one
-      ``torch.linalg.vector_norm`` over the rows of the stacked gradient (the same reduction of
-      the same contiguous row as ``_foreach_norm`` of the agent's slice), each network's norm one
-      more over the ``(N, P)`` norms; the factor ``max_norm / (norm + 1e-6)`` clamped at 1; one
-      ``mul_`` per stacked gradient (an inactive agent's rows are scaled too, and never used);
-    - Adam (``FusedAdamStep``): one ``_foreach_add_`` of every active agent's step counts and one
-      ``_fused_adam_`` per hyperparameter group over every active agent's parameter views and
-      moments, the lists cached per set of active agents. Not one ``_fused_adam_`` over the
-      stacked parameters: its vectorised body and scalar tail round ``exp_avg_sq`` differently,
-      and which elements fall in the tail depends on the tensor's size (measured);
+      ``torch.linalg.vector_norm`` over the rows of the stacked gradient, agent-major (the same
+      reduction of the same contiguous row as ``_foreach_norm`` of the agent's slice), each
+      network's norm one more over the ``(N, P)`` norms; the factor ``max_norm / (norm + 1e-6)``
+      clamped at 1; one ``mul_`` per stacked gradient (an agent not taking the phase is scaled
+      too, and never used);
+    - Adam (``FusedAdamStep``): one ``_foreach_add_`` of the agents' step counts per group and one
+      ``_fused_adam_`` per hyperparameter group over the agents' parameter views and moments, the
+      lists cached per set of agents and groups. Not one ``_fused_adam_`` over the stacked
+      parameters: its vectorised body and scalar tail round ``exp_avg_sq`` differently, and which
+      elements fall in the tail depends on the tensor's size (measured);
     - the soft update (``FusedSoftUpdate``): one ``_foreach_lerp_`` over the stacked targets when
       every agent takes the step at one ``tau`` (elementwise: each slice as alone), else over the
-      active agents' views.
+      agents' views.
 
-    An agent whose optimiser has no state yet takes ``Adam.step`` once.
+    An agent whose optimiser has no state yet for a phase's groups takes ``Adam.step`` once there
+    (a separate run's ``FusedAdamStep`` of that phase does too).
     """
 
     def __init__(self, stack: AgentStack, grad_clip: Sequence[float]):
         super().__init__(stack, grad_clip)
         n = stack.n_agents
-        self.adam: list[list[tuple] | None] = [None] * n  # per agent, per group: (hyper, params, m, v, steps)
+        # per agent, per group: (hyper, params, m, v, steps), once the agent's optimiser has its state
+        self.adam: list[dict[int, tuple]] = [{} for _ in range(n)]
         self.short_steps = 0
         self.weights = [1.0 - float(a.target_updater.eps) for a in stack.agents]  # FusedSoftUpdate's lerp weight
-        self.targets = [[t.data[i] for t, _ in stack.pairs] for i in range(n)]
-        self.sources = [[s.data[i] for _, s in stack.pairs] for i in range(n)]
+        self.targets = [[stack.slice(t.data, i, stack.agent_dim(t)) for t, _ in stack.pairs] for i in range(n)]
+        self.sources = [[stack.slice(s.data, i, stack.agent_dim(s)) for _, s in stack.pairs] for i in range(n)]
         self.stacked_targets = [t.data for t, _ in stack.pairs]
         self.stacked_sources = [s.data for _, s in stack.pairs]
         self.all_agents = tuple(range(n))
-        self.calls: dict[tuple[int, ...], list[tuple]] = {}  # per active set: the fused Adam calls' lists
-        self.stacked_grads = [stacked for entries in stack.groups for stacked, _ in entries]
-        self.group_sizes = [len(entries) for entries in stack.groups]
+        self.calls: dict[tuple, tuple] = {}  # per (agents, groups): the fused Adam calls' lists
         device = stack.groups[0][0][0].device
         self.max_norm = torch.tensor(self.grad_clip, device=device).view(n, 1)  # (N, 1), per agent
         self.one_clip = len(set(self.grad_clip)) == 1
-        # Every agent's Adam step counts, one row per agent: each agent's ``state["step"]`` views its
-        # entry once it has one, so one ``add_`` counts every agent's step (an exact +1, as alone)
-        self.step_counts = torch.zeros(n, sum(self.group_sizes), device=device)
-        self.counted = [False] * n
+        # Every agent's Adam step counts, per group one row per agent: each agent's ``state["step"]``
+        # views its entry once it has one, so one ``add_`` counts every agent's step (an exact +1, as alone)
+        self.step_counts = [torch.zeros(n, len(entries), device=device) for entries in stack.groups]
 
-    def _gather(self, i: int) -> list[tuple] | None:
+    def _gather(self, i: int, g: int) -> tuple | None:
         optim = self.stack.agents[i].optim
         if not optim.defaults.get("fused") or any(
-                g["amsgrad"] or g["maximize"] or g.get("decoupled_weight_decay") or isinstance(g["lr"], torch.Tensor)
-                for g in optim.param_groups):
+                group["amsgrad"] or group["maximize"] or group.get("decoupled_weight_decay")
+                or isinstance(group["lr"], torch.Tensor) for group in optim.param_groups):
             return None
-        out = []
-        for g, entries in enumerate(self.stack.groups):
-            params = [params[i] for _, params in entries]
-            states = [optim.state.get(p) for p in params]
-            if not all(states):
+        params = [params[i] for _, params in self.stack.groups[g]]
+        states = [optim.state.get(p) for p in params]
+        if not all(states):
+            return None
+        for state in states:
+            step = state["step"]
+            if step.dim() or step.dtype != self.step_counts[g].dtype or step.device != self.step_counts[g].device:
                 return None
-            group = optim.param_groups[g]
-            hyper = (g, group["lr"], *group["betas"], group["weight_decay"], group["eps"])
-            out.append((hyper, params, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], states))
-        k = 0
-        for _, _, _, _, states in out:  # its step counts become views of its row of step_counts
-            for state in states:
-                step = state["step"]
-                if step.dim() or step.dtype != self.step_counts.dtype or step.device != self.step_counts.device:
-                    return None
-                self.step_counts[i, k] = step
-                state["step"] = self.step_counts[i, k]
-                k += 1
-        self.counted[i] = True
-        return [(hyper, params, m, v, [s["step"] for s in states]) for hyper, params, m, v, states in out]
+        for k, state in enumerate(states):  # its step counts become views of its row of step_counts
+            self.step_counts[g][i, k] = state["step"]
+            state["step"] = self.step_counts[g][i, k]
+        group = optim.param_groups[g]
+        hyper = (g, group["lr"], *group["betas"], group["weight_decay"], group["eps"])
+        return hyper, params, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], \
+            [s["step"] for s in states]
 
-    def _calls(self, active: tuple[int, ...]) -> list[tuple]:
-        """The fused Adam calls of ``active`` (all with state): per hyperparameter group, its lists
-        and where each gradient sits (``(g, j, i)``: group, parameter, agent)."""
-        calls = self.calls.get(active)
+    def _calls(self, active: tuple[int, ...], groups: tuple[int, ...]) -> tuple:
+        """The fused Adam calls of ``active`` on ``groups`` (all with state): per hyperparameter group,
+        its lists and where each gradient sits (``(g, j, i)``: group, parameter, agent); and per
+        group the rows of ``step_counts`` to count (None: all)."""
+        calls = self.calls.get((active, groups))
         if calls is None:
             by_hyper: dict[tuple, list[list]] = {}
             for i in active:
-                for g, (hyper, params, m, v, steps) in enumerate(self.adam[i]):
+                for g in groups:
+                    hyper, params, m, v, steps = self.adam[i][g]
                     lists = by_hyper.setdefault(hyper, [[], [], [], [], []])
                     for acc, items in zip(lists, (params, [(g, j, i) for j in range(len(params))], m, v, steps),
                                           strict=True):
                         acc += items
-            calls = [(hyper, *lists) for hyper, lists in by_hyper.items()]
-            rows = None if active == self.all_agents else torch.tensor(active, device=self.step_counts.device)
-            self.calls[active] = calls = (calls, rows)
+            rows = None if active == self.all_agents else torch.tensor(active, device=self.step_counts[0].device)
+            calls = ([(hyper, *lists) for hyper, lists in by_hyper.items()], rows)
+            self.calls[(active, groups)] = calls
         return calls
 
     @torch.no_grad()
-    def step(self, active: list[int]) -> None:
+    def step(self, active: list[int], groups: tuple[int, ...] | None = None, target_update: bool = True) -> None:
+        groups = self.all_groups if groups is None else tuple(groups)
         active = tuple(active)
         if not active:
             self._zero()
             return
-        self._clip()
-        views = self._grad_views()
-        fresh = [i for i in active if self.adam[i] is None]
-        for i in fresh:
-            self.adam[i] = self._gather(i)
-            if self.adam[i] is None:  # no state yet (or a feature the fused call lacks): Adam.step
-                self._adam_step(i, views)
-                self.adam[i] = self._gather(i)
+        self._clip(groups)
+        views = self._grad_views(groups)
+        stepped = active
+        for i in active:
+            if all(g in self.adam[i] for g in groups):
+                continue
+            gathered = {g: self._gather(i, g) for g in groups}
+            if any(v is None for v in gathered.values()):  # no state yet (or a feature the fused call lacks)
+                self._adam_step(i, groups, views)
+                gathered = {g: self._gather(i, g) for g in groups}
                 active = tuple(j for j in active if j != i)
+            self.adam[i].update({g: v for g, v in gathered.items() if v is not None})
         if active:
-            calls, rows = self._calls(active)
-            if rows is None:
-                self.step_counts.add_(1)
-            else:
-                self.step_counts.index_add_(0, rows, torch.ones(len(active), self.step_counts.shape[1],
-                                                                device=self.step_counts.device))
+            calls, rows = self._calls(active, groups)
+            for g in groups:
+                counts = self.step_counts[g]
+                if rows is None:
+                    counts.add_(1)
+                else:
+                    counts.index_add_(0, rows, torch.ones(len(active), counts.shape[1], device=counts.device))
             for (_, lr, beta1, beta2, weight_decay, eps), params, where, m, v, state_steps in calls:
                 grads = [views[g][j][i] for g, j, i in where]
                 torch._fused_adam_(params, grads, m, v, [], state_steps, amsgrad=False, lr=lr, beta1=beta1,
@@ -479,7 +562,8 @@ class _FastSteps(_Steps):
                                    found_inf=None)
             self.short_steps += 1
         self._zero()
-        self._soft_update(tuple(i for i in range(self.stack.n_agents) if i in set(active) or i in fresh))
+        if target_update:
+            self._soft_update(stepped)
 
     def _soft_update(self, stepped: tuple[int, ...]) -> None:
         if stepped == self.all_agents and len(set(self.weights)) == 1:
@@ -493,32 +577,38 @@ class _FastSteps(_Steps):
         for weight, (targets, sources) in by_weight.items():
             torch._foreach_lerp_(targets, sources, weight)
 
-    def _clip(self) -> None:
-        """``clip_grad_norms_`` of every agent's networks, on the stacked gradients."""
-        grads = []
-        for stacked in self.stacked_grads:
-            if stacked.grad is None:
-                raise RuntimeError("AgentStack: a stacked parameter got no gradient")
-            grads.append(stacked.grad)
-        norms = torch.stack([torch.linalg.vector_norm(g.flatten(1), 2.0, dim=1) for g in grads], 1)  # (N, P)
-        totals = torch.stack([torch.linalg.vector_norm(part, 2.0, dim=1)
-                              for part in torch.split(norms, self.group_sizes, 1)], 1)  # (N, G)
+    def _clip(self, groups: tuple[int, ...]) -> None:
+        """``clip_grad_norms_`` of every agent's networks of ``groups``, on the stacked gradients."""
+        n = self.stack.n_agents
+        per_group = []
+        for g in groups:
+            grads = []
+            for stacked, _ in self.stack.groups[g]:
+                if stacked.grad is None:
+                    raise RuntimeError("AgentStack: a stacked parameter got no gradient")
+                grads.append((stacked.grad, self.stack.agent_dim(stacked)))
+            per_group.append(grads)
+        # Each agent's gradient as one row (agent-major: contiguous, the agent's tensor as alone)
+        norms = [torch.stack([torch.linalg.vector_norm(grad.movedim(dim, 0).flatten(1), 2.0, dim=1)
+                              for grad, dim in grads], 1) for grads in per_group]  # per group (N, P)
+        totals = torch.stack([torch.linalg.vector_norm(part, 2.0, dim=1) for part in norms], 1)  # (N, G)
         if self.one_clip:  # the separate run's expression: max_norm / (total + 1e-6)
             factors = torch.clamp(self.grad_clip[0] / (totals + 1e-6), max=1.0)
         else:  # Tensor.__rtruediv__ is reciprocal() * scalar; the same per agent
             factors = torch.clamp((totals + 1e-6).reciprocal() * self.max_norm, max=1.0)
-        k = 0
-        for g, size in enumerate(self.group_sizes):
-            scale = factors[:, g]
-            for grad in grads[k:k + size]:
-                grad.mul_(scale.view(-1, *([1] * (grad.dim() - 1))))
-            k += size
+        for k, grads in enumerate(per_group):
+            scale = factors[:, k]
+            for grad, dim in grads:
+                shape = [1] * grad.dim()
+                shape[dim] = n
+                grad.mul_(scale.view(shape))
 
-    def _adam_step(self, i: int, views) -> None:
-        """Agent ``i``'s ``Adam.step`` (its first: it creates the state), on its gradient views."""
+    def _adam_step(self, i: int, groups: tuple[int, ...], views) -> None:
+        """Agent ``i``'s ``Adam.step`` on ``groups`` (its first there: it creates the state), on its
+        gradient views."""
         agent = self.stack.agents[i]
-        for g, entries in enumerate(self.stack.groups):
-            for j, (_, params) in enumerate(entries):
+        for g in groups:
+            for j, (_, params) in enumerate(self.stack.groups[g]):
                 params[i].grad = views[g][j][i]
         agent.optim.step()
         agent.optim.zero_grad(set_to_none=True)

@@ -10,19 +10,23 @@ recipe for N agents:
   as its separate run builds it (so its networks start the same), then stacked
   (``agents.stacking``): one compiled update for all N, per-agent Adam, clipping and targets;
 - **per-agent RNG streams**: what a separate run draws from the global RNG after building its
-  agent (exploration noise, replay indices, CAPS's spatial perturbations) agent ``i`` draws from a ``torch.Generator`` that
-  starts from that same state, in the same order;
+  agent (exploration noise, replay indices, CAPS's spatial perturbations, TD3's target
+  smoothing noise) agent ``i`` draws from a ``torch.Generator`` that starts from that same
+  state, in the same order;
 - **per-agent replay**: one ``TensorDictReplayBuffer`` per agent (its own ``LazyTensorStorage``,
   its sampler drawing from the agent's stream), one block of indices per agent per batch;
 - **per-agent counts**: each agent stores its own valid frames and does ``utd x frames`` updates
   after each batch; in a block of updates an agent with none left is masked (no step at all);
+  TD3's delayed actor phase runs on each agent's own update count (from its ``updates``, so a
+  resumed agent keeps its rhythm), and each loss is averaged over the updates that computed it;
 - **per-agent promotion and stop**: an agent whose stage ends (its budget, or its promotion
   rule) sits out the rest of the stage; the stack moves to the next stage when every agent has
   finished this one. A resumed agent whose checkpoint is a round ahead of the others (a kill
   between two agents' checkpoints) sits out until they catch up, its streams kept as they were.
 
 So agent ``i`` of an N-agent run is its separate run, seed ``seed + i``, bit for bit, with
-``train.agents_matmul=per_agent`` (the default; tested for N = 4 against separate runs);
+``train.agents_matmul=per_agent`` (the default; tested for N = 4 against separate runs, DDPG,
+and for N = 2 with ``algo=td3``, eager and compiled); ``algo=sac`` is refused (``STACK_ONLY``);
 ``batched`` trades that for speed (``agents.stacking``).
 
 Layout (each agent's directory is what its separate run writes, so the report, the sweep and
@@ -196,16 +200,16 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 
 
-#: What the stack trains only at these values, by key: TD3's delayed actor phase and SAC's
-#: temperature are update phases that ``agents.stacking`` does not stack yet. Refused rather than
-#: half supported; each a Hydra multirun job meanwhile. The env-side switches (``obs=`` kinds,
+#: What the stack trains only at these values, by key: SAC's temperature and sampled actions are
+#: not stacked yet (``agents.stacking``). Refused rather than half supported; a Hydra multirun job
+#: meanwhile. The env-side switches (``obs=`` kinds,
 #: ``action=`` maps, the wear weights, every key of the author-code readings: the actor's linear
 #: head, the command map, the reset, the observation normalisation, the error integral, the valve
 #: model, ``train.keep``) are trained by the stack, each agent its separate run, bit for bit
 #: (``tests/integration/test_agents.py``): they live in the env, in each agent's own modules
 #: (its actor's layers, its noise, its keep rule) or in the shapes of every agent alike.
 STACK_ONLY = {
-    "algo.name": "ddpg",
+    "algo.name": ("ddpg", "td3"),
 }
 
 
@@ -219,10 +223,11 @@ def check_stackable(plan: TrainPlan) -> None:
     """Refuse what the stack does not do (``ConfigError`` naming the key)."""
     cfg = plan.cfg
     for stage_cfg in plan.stage_cfgs:
-        other = {key: _get(stage_cfg, key) for key, only in STACK_ONLY.items() if _get(stage_cfg, key) != only}
+        other = {key: _get(stage_cfg, key) for key, only in STACK_ONLY.items() if _get(stage_cfg, key) not in only}
         if other:
-            named = ", ".join(f"{key}={value!r} (only {STACK_ONLY[key]!r})" for key, value in other.items())
-            raise ConfigError(f"train.agents > 1 trains DDPG only for now: {named}; train these as "
+            named = ", ".join(f"{key}={value!r} (only {' or '.join(map(repr, STACK_ONLY[key]))})"
+                              for key, value in other.items())
+            raise ConfigError(f"train.agents > 1 does not train this yet: {named}; train these as "
                               "separate runs (a Hydra multirun, -m seed=...)")
         # CAPS stacks bit for bit in eager mode only: compiled, Inductor fuses the backward of the
         # terms' per-sample norms over (N, B) otherwise than over one agent's (B,), a last-bit
@@ -343,7 +348,8 @@ def train_agents_stage(
                for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
     bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
                     f"{stages[0].name} x{n}")
-    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile, streams)
+    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile, streams,
+                                first_updates=[s.updates for s in states])
 
     # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
     t0 = [time.perf_counter() - s.wall_s for s in states]
@@ -420,7 +426,7 @@ def _collect_round(batches: Iterator, collector, trackers: list[_RoundTracker], 
     a, n, E = cfg.agent, stack.n_agents, cfg.env.num_envs
     names = stack.loss_names
     sums = torch.zeros(len(names), n)  # each agent's running sums, as a separate run's start at 0.0
-    n_updates = [0] * n
+    counts = torch.zeros(len(names), n, dtype=torch.long)  # the updates that computed each loss (TD3's delay)
     for _ in range(cfg.env.episode_steps // a.collect_steps):
         batch = next(batches, None)
         if batch is None:
@@ -437,20 +443,19 @@ def _collect_round(batches: Iterator, collector, trackers: list[_RoundTracker], 
             states[i].frames += frames
             n_up.append(int(round(a.utd * frames)) if len(rbs[i]) >= a.batch_size else 0)
             stack.agents[i].noise.step(frames)
-        for losses, mask in agents_replay_updates(rbs, update, n_up, a.batch_size, stack.in_keys,
-                                                  blocks=stack.fast_path):
+        for losses, ran in agents_replay_updates(rbs, update, n_up, a.batch_size, stack.in_keys,
+                                                 blocks=stack.fast_path):
             stacked = torch.stack(losses).to(sums.device)  # (names, N)
-            sums = torch.where(mask.to(sums.device), sums + stacked, sums)
+            ran = ran.to(sums.device)
+            sums = torch.where(ran, sums + stacked, sums)
+            counts += ran
         for i in range(n):
             states[i].updates += n_up[i]
-            n_updates[i] += n_up[i]
         collector.update_policy_weights_()
     out = []
     for i in range(n):
-        if n_updates[i]:
-            out.append({name: float(sums[j, i]) / n_updates[i] for j, name in enumerate(names)})
-        else:
-            out.append(dict.fromkeys(names, math.nan))
+        out.append({name: float(sums[j, i]) / int(counts[j, i]) if counts[j, i] else math.nan
+                    for j, name in enumerate(names)})
     return out
 
 
@@ -458,16 +463,16 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
                           blocks: bool = True) -> Iterator[tuple[tuple[torch.Tensor, ...], torch.Tensor]]:
     """Run each agent's ``n_updates[i]`` updates on batches its own buffer draws, all agents at once.
 
-    Yields, per stacked update, the per-agent losses and the ``(N,)`` mask of the agents that took
-    it (update ``k`` holds the agents with more than ``k`` updates; the others get a zero batch and
-    no step). With ``blocks`` and every buffer on TorchRL's ``RandomSampler``, each agent draws its
+    Yields, per stacked update, the per-agent losses and the ``(names, N)`` mask of the losses each
+    agent computed (update ``k`` holds the agents with more than ``k`` updates; the others get a
+    zero batch and no step; within it, a phase an agent did not run, TD3's delayed actor, is
+    masked too). With ``blocks`` and every buffer on TorchRL's ``RandomSampler``, each agent draws its
     updates' indices as one block (``training.replay``), else one ``rb.sample`` per update.
     """
     n_max = max(n_updates, default=0)
     if n_max == 0:
         return
     n = len(rbs)
-    counts = torch.tensor(n_updates)
     if blocks and all(type(rb.sampler) is RandomSampler for rb in rbs):
         drawn = {i: rbs[i].sample(n_updates[i] * batch_size) for i in range(n) if n_updates[i]}
         tensors = []
@@ -478,8 +483,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
                 out[:n_updates[i], i] = block.get(key).reshape(n_updates[i], batch_size, *like.shape[1:])
             tensors.append(out)
         for k in range(n_max):
-            mask = (counts > k).to(tensors[0].device)
-            yield update([i for i in range(n) if n_updates[i] > k], *(t[k] for t in tensors)), mask
+            yield update([i for i in range(n) if n_updates[i] > k], *(t[k] for t in tensors))
         return
     for k in range(n_max):
         batches = {i: rbs[i].sample(batch_size) for i in range(n) if n_updates[i] > k}
@@ -491,8 +495,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
             for i, b in batches.items():
                 out[i] = b.get(key)
             tensors.append(out)
-        mask = (counts > k).to(tensors[0].device)
-        yield update(sorted(batches), *tensors), mask
+        yield update(sorted(batches), *tensors)
 
 
 def _export(agent, keep, cfg: TrainConfig, action_spec, face: dict, path: Path) -> Path:
