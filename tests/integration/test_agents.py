@@ -189,6 +189,22 @@ def test_td3_agents_with_caps_terms_are_their_separate_runs(app_cfg, tmp_path):
     assert float(last["loss_caps_temporal"]) > 0 and float(last["loss_caps_spatial"]) > 0
 
 
+def test_sac_agents_are_their_separate_runs(app_cfg, tmp_path):
+    """algo=sac (eager): each agent's temperature, its two reparameterisation draws per update and
+    its collection samples from its own stream; both agents equal their separate runs."""
+    over = [*TINY, "algo=sac"]
+    run_training(app_cfg("train", [*over, "train.agents=2", "seed=2"]), tmp_path / "batched")
+    for i, seed in enumerate((2, 3)):
+        run_training(app_cfg("train", [*over, f"seed={seed}"]), tmp_path / f"single{seed}")
+        assert_same_run(tmp_path / "batched" / f"{i}_seed:{seed}", tmp_path / f"single{seed}")
+        obs = torch.tensor([[50.0, 20.0, 400.0], [90.0, -30.0, -900.0]])
+        with torch.no_grad():  # the deterministic export, this agent's actor alone
+            mine = load_policy(tmp_path / "batched" / f"{i}_seed:{seed}" / "policy.pt")(obs)
+            assert torch.equal(mine, load_policy(tmp_path / f"single{seed}" / "policy.pt")(obs))
+    last = rows(tmp_path / "single3" / "metrics.csv")[-1]
+    assert float(last["loss_alpha"]) != 0.0
+
+
 @pytest.mark.slow  # compiling the stacked and the single TD3 phases: about 40 s
 def test_compiled_td3_agents_are_their_compiled_separate_runs(app_cfg, tmp_path):
     over = [o for o in TINY if o != "agent.compile=false"]
@@ -276,7 +292,7 @@ def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, k
 
 
 @pytest.mark.parametrize(("override", "key"), [
-    ("algo=sac", "algo.name"),
+    ("algo=sac agent.compile=true", "agent.compile"),
     ("agent.caps.lambda_t=0.5 agent.compile=true", "agent.caps"),
     ("algo=td3 agent.caps.lambda_t=0.5 agent.compile=true", "agent.caps"),
 ])
@@ -316,9 +332,10 @@ def test_the_train_app_writes_each_agent_a_job_directory(tmp_path):
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
-def test_agents_train_on_cuda(app_cfg, tmp_path):
-    summary = run_training(app_cfg("train", [*TINY, "train.agents=2", "env.device=cuda", "sim.device=cuda"]),
-                           tmp_path)
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_agents_train_on_cuda(algo, app_cfg, tmp_path):
+    summary = run_training(app_cfg("train", [*TINY, "train.agents=2", "env.device=cuda", "sim.device=cuda",
+                                             f"algo={algo}"]), tmp_path)  # TINY: eager (SAC stacks eager only)
     assert len(summary["agents"]) == 2
     assert all(len(rows(tmp_path / d / "metrics.csv")) == 10 for d in ("0_seed:0", "1_seed:1"))
 

@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 
 from valve_torchrl.agents.builder import DDPG_KEYS, make_agent, make_update
+from valve_torchrl.agents.sac import SAC_NOISE_KEY, make_sac_loss
 from valve_torchrl.agents.stacking import (
     AgentLinear,
     AgentsPolicy,
@@ -23,7 +24,7 @@ from valve_torchrl.agents.stacking import (
 )
 from valve_torchrl.agents.td3 import TARGET_NOISE_KEY
 from valve_torchrl.config import AgentConfig, CAPSConfig, ConfigError, ExplorationConfig
-from valve_torchrl.config.schemas import TD3AlgoConfig
+from valve_torchrl.config.schemas import SACAlgoConfig, TD3AlgoConfig
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.training.plan import agent_points
 
@@ -371,3 +372,80 @@ def test_compiled_td3_agents_stacked_are_their_compiled_separate_agents():
         moved = [not torch.equal(a, b) for a, b in zip(reference[i][0].param_groups[0], untrained.param_groups[0],
                                                          strict=True)]
         assert all(moved), f"agent {i}: the compiled actor phase stepped the actor"
+
+
+# SAC stacked: one log alpha per agent (its own Adam group, not clipped), the two reparameterisation
+# draws of each update from each agent's stream (the target's, then the actor's)
+SAC = SACAlgoConfig()
+
+
+def _sac_agent(seed: int, fast: bool):
+    torch.manual_seed(seed)
+    return make_agent(CFG, ExplorationConfig(kind="none"), SPEC, fast_path=fast, algo=SAC)
+
+
+def _run_separate(make, fast: bool, compile: bool = False, first_updates=(0, 0, 0)):
+    """Each agent alone (make_update, the global RNG): per update it took, its losses, and where its RNG ended."""
+    out = []
+    for i, seed in enumerate(SEEDS):
+        torch._dynamo.reset()
+        agent = make(seed, fast)
+        update = make_update(agent, CLIPS[i], compile=compile, first_update=first_updates[i])
+        losses = [update(*_batch(i, k)) for k, row in enumerate(ACTIVE) if row[i]]
+        out.append((agent, losses, torch.get_rng_state()))
+    return out
+
+
+def _run_stacked(make, fast: bool, compile: bool = False, first_updates=(0, 0, 0)):
+    torch._dynamo.reset()
+    agents, streams = [], []
+    for seed in SEEDS:
+        agents.append(make(seed, fast))
+        streams.append(torch.Generator())
+        streams[-1].set_state(torch.get_rng_state())  # as training.agents._stream starts it
+    stack = stack_agents(agents)
+    update = make_agents_update(stack, CLIPS, compile=compile, streams=streams, first_updates=first_updates)
+    losses = [[] for _ in SEEDS]
+    for k, row in enumerate(ACTIVE):
+        tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
+        out, ran = update(torch.tensor(row, dtype=torch.bool), *tensors)
+        for i, on in enumerate(row):
+            if on:
+                losses[i].append(tuple(o[i] if ran[j, i] else None for j, o in enumerate(out)))
+    return stack, streams, losses
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_each_stacked_sac_agent_is_its_separate_agent_bit_for_bit(fast):
+    reference = _run_separate(_sac_agent, fast)
+    stack, streams, losses = _run_stacked(_sac_agent, fast)
+    _assert_td3_equal(reference, stack, streams, losses)
+    # Its own temperature: log alpha moved, by its own Adam group (not clipped), differently per agent
+    alphas = [float(a.loss.log_alpha) for a in stack.agents]
+    assert all(a != 0.0 for a in alphas) and len(set(alphas)) == len(alphas)
+    assert stack.clip_of == [0, 1, None]
+
+
+def test_the_stacked_sac_loss_is_sacloss_on_the_draws_it_makes():
+    """StackedSACLoss with its GivenNoiseTanhNormal actor (the copies with the draws given, one alpha
+    per agent) against TorchRL's SACLoss on the same two draws: every loss equal, per sample."""
+    agent = _sac_agent(0, True)
+    stacked, _ = stack_agents([agent]).loss, None
+    batch = TensorDict(dict(zip(DDPG_KEYS, _batch(0, 0), strict=True)), [32])
+    reference = make_sac_loss(agent.actor, [agent.networks["critic0"], agent.networks["critic1"]], SPEC, 0.99, 0.005,
+                              alpha_init=0.5, fixed_alpha=False, target_entropy=None, reduction="none")[0]
+    reference.load_state_dict({k: v for k, v in agent.loss.state_dict().items() if k != "log_alpha"}, strict=False)
+    with torch.no_grad():
+        stacked.log_alpha.fill_(float(reference.log_alpha))
+    torch.manual_seed(11)
+    ref = reference(batch.clone())
+    torch.manual_seed(11)
+    draws = _two_standard_normals(batch.get("action"))
+    mine = stacked(TensorDict({**{k: batch.get(k)[None] for k in DDPG_KEYS}, ("next", SAC_NOISE_KEY): draws[0][None],
+                               SAC_NOISE_KEY: draws[1][None]}, [1, 32]))
+    for name in ("loss_actor", "loss_qvalue", "loss_alpha"):
+        assert torch.equal(mine[name][0], ref[name]), name
+
+
+def _two_standard_normals(action):
+    return torch.empty_like(action).normal_(), torch.empty_like(action).normal_()

@@ -31,12 +31,11 @@ Other seams: another actor head (``tanh``, or the author-code reading's ``linear
 ``agents.ddpg.ACTOR_HEADS``. N agents in one process (``agents.stacking``): N agents of one
 algorithm, each built here from its own seed, whose ``networks`` are stacked, whose
 ``loss_factory`` builds the algorithm's loss once over the stacked networks (TD3: a
-``StackedTD3Loss``, the smoothing noise given per agent), whose ``terms_factory`` builds CAPS's
-terms over them (one mean per agent), and whose ``stack_phases`` gives the update's phases over
-that loss with the random inputs each agent draws from its own stream (``UpdatePhase.draws``).
-DDPG and TD3 declare them, with or without CAPS; SAC does not yet (its temperature and its
-sampled actions would have to be stacked too), and ``training.agents`` refuses it under
-``train.agents > 1``.
+``StackedTD3Loss``, the smoothing noise given per agent; SAC: a ``StackedSACLoss``, one
+``log alpha`` per agent and its actor's two reparameterisation draws given), whose
+``terms_factory`` builds CAPS's terms over them (one mean per agent), and whose ``stack_phases``
+gives the update's phases over that loss with the random inputs each agent draws from its own
+stream (``UpdatePhase.draws``). DDPG, TD3 and SAC declare them, with or without CAPS.
 """
 
 from __future__ import annotations
@@ -67,7 +66,7 @@ from valve_torchrl.agents.ddpg import (
 )
 from valve_torchrl.agents.export import export_policy
 from valve_torchrl.agents.fast_path import FusedAdamStep, clip_grad_norms_
-from valve_torchrl.agents.sac import make_sac_actor, make_sac_loss
+from valve_torchrl.agents.sac import SAC_NOISE_KEY, make_sac_actor, make_sac_loss, stacked_sac_actor
 from valve_torchrl.agents.td3 import TARGET_NOISE_KEY, make_td3_loss
 from valve_torchrl.config import AgentConfig, AlgoConfig, ExplorationConfig
 from valve_torchrl.registry import ConfigError, Registry
@@ -102,11 +101,12 @@ class UpdatePhase:
         The soft target update follows it.
     td_error : bool
         Its forward scores the batch (``"td_error"``) for a prioritized sampler.
-    draws : tuple of (key, source key, callable)
+    draws : tuple of (tuple of keys, source key, callable)
         The random inputs its forward reads when N agents are stacked (``agents.stacking``): the
-        stacked update draws ``batch[key] = draw(batch[source])`` for each agent from that agent's
-        own stream before the forward, where a separate run's loss draws them itself from the
-        global RNG (CAPS's spatial perturbations, TD3's target smoothing noise).
+        stacked update draws ``batch[keys[k]] = draw(batch[source])[k]`` for each agent from that
+        agent's own stream before the forward, where a separate run's loss draws them itself from
+        the global RNG (CAPS's spatial perturbations, TD3's target smoothing noise, SAC's two
+        reparameterisation draws, drawn in one call as its compiled loss draws their seeds).
     """
 
     forward: Callable[[TensorDictBase], Mapping]
@@ -266,7 +266,17 @@ def _caps_draws(terms) -> tuple[tuple, ...]:
     """The spatial term's perturbed observations, drawn per stacked agent (none without the term)."""
     if terms is None or not getattr(terms, "lambda_s", 0.0) > 0:
         return ()
-    return ((CAPS_PERTURBED_KEY, "observation", terms.perturb),)
+    return (((CAPS_PERTURBED_KEY,), "observation", _one(terms.perturb)),)
+
+
+class _one:
+    """``draw`` returning its one tensor as a 1-tuple (``UpdatePhase.draws``)."""
+
+    def __init__(self, draw: Callable[[torch.Tensor], torch.Tensor]):
+        self.draw = draw
+
+    def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor]:
+        return (self.draw(x),)
 
 
 def _ddpg_stack_phases(loss, terms, *, names: tuple[str, ...]) -> tuple[UpdatePhase, ...]:
@@ -338,7 +348,7 @@ def _td3_phases(loss, caps, caps_names: tuple[str, ...], policy_delay: int, *, c
     return (
         UpdatePhase(forward=_TD3Critic(loss), loss_names=("loss_qvalue",), clip=[list(critic_params)], groups=(1,),
                     target_update=False, td_error=True,
-                    draws=((TARGET_NOISE_KEY, "action", _standard_normal_like),) if stacked else ()),
+                    draws=(((TARGET_NOISE_KEY,), "action", _standard_normal_like),) if stacked else ()),
         UpdatePhase(forward=actor_forward, loss_names=("loss_actor", *caps_names), clip=[list(actor_params)],
                     groups=(0,), every=policy_delay, target_update=True, td_error=False,
                     draws=_caps_draws(caps) if stacked else ()),
@@ -350,9 +360,9 @@ def _td3_stack_phases(loss, terms, *, caps_names: tuple[str, ...], policy_delay:
     return _td3_phases(loss, terms, caps_names, policy_delay, stacked=True)
 
 
-def _standard_normal_like(action: torch.Tensor) -> torch.Tensor:
+def _standard_normal_like(action: torch.Tensor) -> tuple[torch.Tensor]:
     """``N(0, 1)`` like ``action``: the draw ``TD3Loss.value_loss`` makes (``torch.randn_like``)."""
-    return torch.randn_like(action)
+    return (torch.randn_like(action),)
 
 
 def _td3_loss(networks: dict[str, nn.Module], reduction: str = "mean", *, action_spec, gamma: float, tau: float,
@@ -370,10 +380,9 @@ def _sac(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
     """SAC: ``TanhNormal`` actor, two critics, ``SACLoss`` with its temperature, one phase."""
     actor = ACTORS.get("sac")(action_spec, agent.actor, obs_dim)
     critics = _critics(agent, obs_dim, action_spec.shape[-1], 2)
-    loss, target_updater = make_sac_loss(actor, critics, action_spec, agent.gamma, agent.tau,
-                                         alpha_init=algo.alpha_init, fixed_alpha=algo.fixed_alpha,
-                                         target_entropy=algo.target_entropy, loss_function=algo.loss_function,
-                                         fast_path=fast_path)
+    hyper = dict(gamma=agent.gamma, tau=agent.tau, alpha_init=algo.alpha_init, fixed_alpha=algo.fixed_alpha,
+                 target_entropy=algo.target_entropy, loss_function=algo.loss_function, fast_path=fast_path)
+    loss, target_updater = make_sac_loss(actor, critics, action_spec, **hyper)
     policy, noise = make_exploration(actor, action_spec, exploration.kind, exploration.sigma_pct,
                                      exploration.decay, theta=exploration.theta, dt=agent.dt)
     actor_params = list(loss.actor_network_params.values(True, True))
@@ -389,7 +398,33 @@ def _sac(agent: AgentConfig, algo: AlgoConfig, exploration: ExplorationConfig, a
     return Agent(actor=actor, policy=policy, noise=noise, loss=loss, target_updater=target_updater, optim=optim,
                  param_groups=[actor_params, critic_params], in_keys=TRANSITION_KEYS,
                  loss_names=(*names, *caps_names), fast_path=fast_path, phases=phases,
-                 signature={"critics": len(critics), "alpha": "fixed" if algo.fixed_alpha else "learned"})
+                 signature={"critics": len(critics), "alpha": "fixed" if algo.fixed_alpha else "learned"},
+                 networks={"actor": actor, **{f"critic{i}": c for i, c in enumerate(critics)}},
+                 loss_factory=partial(_sac_loss, action_spec=action_spec, **hyper),
+                 terms_factory=None if caps is None else partial(_stacked_caps, agent=agent, action_spec=action_spec),
+                 stack_phases=partial(_sac_stack_phases, names=(*names, *caps_names)))
+
+
+def _sac_loss(networks: dict[str, nn.Module], reduction: str = "mean", *, action_spec, **hyper):
+    """The stacked form of SAC's loss (``StackedSACLoss``) over ``networks``' actor and critics."""
+    critics = [networks[f"critic{i}"] for i in range(sum(role.startswith("critic") for role in networks))]
+    n_agents = next(m for m in networks["actor"].modules() if hasattr(m, "n_agents")).n_agents
+    return make_sac_loss(stacked_sac_actor(networks["actor"], action_spec), critics, action_spec, reduction=reduction,
+                         n_agents=n_agents, **hyper)
+
+
+def _sac_stack_phases(loss, terms, *, names: tuple[str, ...]) -> tuple[UpdatePhase, ...]:
+    """SAC's one phase over the stacked ``StackedSACLoss``: the target's and the actor's draws given,
+    drawn per agent in one call, then CAPS's (eager only: ``training.agents.check_stackable``)."""
+    forward = loss if terms is None else _WithCAPS(loss, terms)
+    draws = ((((("next", SAC_NOISE_KEY), SAC_NOISE_KEY), "action", _two_standard_normals_like),) + _caps_draws(terms))
+    return (UpdatePhase(forward=forward, loss_names=names, clip=[], draws=draws),)
+
+
+def _two_standard_normals_like(action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Two ``N(0, 1)`` draws like ``action``, in eager ``SACLoss``'s order: the target's next action
+    (its ``qvalue_v2_loss`` runs first), then the actor's (``torch.distributions``' ``normal_``)."""
+    return torch.empty_like(action).normal_(), torch.empty_like(action).normal_()
 
 
 def make_agent(agent: AgentConfig, exploration: ExplorationConfig, action_spec, fast_path: bool = True, *,

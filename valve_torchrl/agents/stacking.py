@@ -5,9 +5,9 @@ a separate run builds it, and returns an :class:`AgentStack`:
 
 - every ``nn.Linear`` of the agents' networks (``Agent.networks``) becomes one
   :class:`AgentLinear`, whose ``weight`` and ``bias`` carry a leading agent dimension
-  ``(N, ...)``, and the algorithm's own loss (``Agent.loss_factory``: ``DDPGLoss``, or TD3's
-  ``StackedTD3Loss``) is built once over the stacked networks, with ``reduction="none"``: it
-  reads a batch of shape ``(N, B)``. A loss with an ensemble of critics (TD3's two) stacks them
+  ``(N, ...)``, and the algorithm's own loss (``Agent.loss_factory``: ``DDPGLoss``, TD3's
+  ``StackedTD3Loss``, SAC's ``StackedSACLoss``) is built once over the stacked networks, with
+  ``reduction="none"``: it reads a batch of shape ``(N, B)``. A loss with an ensemble of critics (TD3's and SAC's two) stacks them
   itself along a leading dimension of its own, so its critic tensors are ``(2, N, ...)``: the
   ensemble first, because the loss vmaps over it, laid out agent-major in memory so that each
   agent's ``(2, ...)`` slice is one contiguous block, as in its separate run
@@ -24,7 +24,8 @@ a separate run builds it, and returns an :class:`AgentStack`:
   phase: its gradients clipped by its own norm per network (MATLAB's ``GradientThreshold``
   applies to each agent's gradient), its Adam step on the phase's parameter groups, its soft
   target update if the phase has one. What a phase draws at random (CAPS's perturbed
-  observations, TD3's target smoothing noise: ``UpdatePhase.draws``) each agent draws from its
+  observations, TD3's target smoothing noise, SAC's reparameterisation draws:
+  ``UpdatePhase.draws``) each agent draws from its
   own stream before the forward, as its separate run's loss draws it from the global RNG. An
   agent with no update left in a block (``active`` false: a separate run would have stored
   fewer frames and so do fewer updates) keeps its parameters, targets and Adam state exactly.
@@ -33,7 +34,8 @@ a separate run builds it, and returns an :class:`AgentStack`:
 default) every matrix product is the one a separate run computes: ``F.linear`` on the agent's
 own ``(B, in)`` slice and its own weight, the same ATen op on operands of the same shape and
 layout; every other op is elementwise, or a reduction over the agent's own rows. An agent of a
-stacked run is then bit-identical to its separate run (tested, compiled and eager, DDPG and TD3). With
+stacked run is then bit-identical to its separate run (tested: DDPG and TD3 compiled and eager,
+SAC eager; compiled SAC stacks are refused, ``training.agents.check_stackable``). With
 ``matmul="batched"`` each layer is one ``torch.baddbmm`` over agents: faster, but ATen's batched
 product rounds differently from the single product for some shapes (a CPU ``bmm`` below 400
 multiply-adds runs a plain loop, and a ``(B, K) @ (K, 1)`` product is a BLAS ``gemv`` when single;
@@ -169,8 +171,11 @@ class AgentStack:
         the optimiser groups it steps, its delay, whether the target update follows it, and the
         random inputs each agent draws for it from its own stream (``UpdatePhase.draws``).
     groups : list of list of (torch.Tensor, list of torch.Tensor)
-        Per parameter group (network) of the agents, in the group's order: each stacked
-        parameter with a gradient, and the N agents' parameters that view it.
+        Per group of the agents' optimiser, in the group's order: each stacked parameter with a
+        gradient, and the N agents' parameters that view it.
+    clip_of : list of int or None
+        Per optimiser group, its index in ``Agent.param_groups`` (the networks clipped each on
+        its own), or None for a group that is not clipped (SAC's ``log alpha``).
     pairs : list of (torch.Tensor, torch.Tensor)
         Stacked (target, source) pairs of the soft target update.
 
@@ -243,15 +248,19 @@ class AgentStack:
                 raise ValueError(f"AgentStack: {key} is {tuple(t.shape)} stacked, {one} per agent")
         stacked_by_key = {k: big[k] for k in big if id(big[k]) in self.key_of}
         # Parameter groups, in each agent's group order (the clipping norm sums in that order)
+        # (the optimiser's groups: SAC's third, log alpha, is stepped but not clipped)
         key_by_agent_param = {id(v): k for k, v in per_agent[0].items()}
-        self.groups = []
-        for g, group in enumerate(agents[0].param_groups):
+        clip_groups = [{id(p) for p in group} for group in agents[0].param_groups]
+        self.groups, self.clip_of = [], []
+        for g, group in enumerate(agents[0].optim.param_groups):
             entries = []
-            for j, p in enumerate(group):
+            for j, p in enumerate(group["params"]):
                 key = key_by_agent_param.get(id(p))
                 if key in stacked_by_key and stacked_by_key[key].requires_grad:
-                    entries.append((stacked_by_key[key], [a.param_groups[g][j] for a in agents]))
+                    entries.append((stacked_by_key[key], [a.optim.param_groups[g]["params"][j] for a in agents]))
             self.groups.append(entries)
+            ids = {id(p) for p in group["params"]}
+            self.clip_of.append(next((k for k, c in enumerate(clip_groups) if c == ids), None))
         # Soft-update pairs: each stacked target with its source (same key without "target_")
         self.pairs = []
         for key, t in stacked_by_key.items():
@@ -328,11 +337,11 @@ def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: b
     position = {name: j for j, name in enumerate(names)}
     steps = []
     for phase in stack.phases:
-        draw_keys = tuple(key for key, _, _ in phase.draws)
+        draw_keys = tuple(key for outs, _, _ in phase.draws for key in outs)
         fwd = compiled(_phase_forward(phase, (*keys, *draw_keys)), compile, tensor_guards=stack.fast_path,
                        role=("stacked phase", phase.loss_names, phase.groups))  # a graph per phase
-        draws = [(keys.index(source), compiled(draw, compile, tensor_guards=stack.fast_path))
-                 for _, source, draw in phase.draws]
+        draws = [(keys.index(source), len(outs), compiled(draw, compile, tensor_guards=stack.fast_path))
+                 for outs, source, draw in phase.draws]
         steps.append((phase, fwd, draws, [position[name] for name in phase.loss_names]))
     stepper = (_FastSteps if stack.fast_path else _PublicSteps)(stack, grad_clip)
     counts = [int(c) for c in first_updates] if first_updates is not None else [0] * n
@@ -355,13 +364,14 @@ def make_agents_update(stack: AgentStack, grad_clip: Sequence[float], compile: b
             if not due:
                 continue
             drawn = []
-            for source, draw in draws:  # each agent's draws from its own stream, in its separate run's order
+            for source, count, draw in draws:  # each agent's draws from its own stream, in its separate run's order
                 base = tensors[source]
-                out = base.clone()
+                outs = [base.clone() for _ in range(count)]
                 for i in due:
                     with drawing_from(streams[i]):
-                        out[i] = draw(base[i])
-                drawn.append(out)
+                        for out, value in zip(outs, draw(base[i]), strict=True):
+                            out[i] = value
+                drawn += outs
             total, *losses = fwd(*tensors, *drawn)
             total.backward()
             stepper.step(due, phase.groups, phase.target_update)
@@ -434,7 +444,9 @@ class _PublicSteps(_Steps):
                 for j, (_, params) in enumerate(self.stack.groups[g]):
                     params[i].grad = views[g][j][i]
             for g in groups:
-                torch.nn.utils.clip_grad_norm_(agent.param_groups[g], self.grad_clip[i], foreach=True)
+                if self.stack.clip_of[g] is not None:
+                    torch.nn.utils.clip_grad_norm_(agent.param_groups[self.stack.clip_of[g]], self.grad_clip[i],
+                                                   foreach=True)
             agent.optim.step()
             agent.optim.zero_grad(set_to_none=True)
             if target_update:
@@ -581,13 +593,16 @@ class _FastSteps(_Steps):
         """``clip_grad_norms_`` of every agent's networks of ``groups``, on the stacked gradients."""
         n = self.stack.n_agents
         per_group = []
-        for g in groups:
+        # in the clipped groups' order of Agent.param_groups, as clip_grad_norms_ takes them
+        for g in sorted((g for g in groups if self.stack.clip_of[g] is not None), key=lambda g: self.stack.clip_of[g]):
             grads = []
             for stacked, _ in self.stack.groups[g]:
                 if stacked.grad is None:
                     raise RuntimeError("AgentStack: a stacked parameter got no gradient")
                 grads.append((stacked.grad, self.stack.agent_dim(stacked)))
             per_group.append(grads)
+        if not per_group:
+            return
         # Each agent's gradient as one row (agent-major: contiguous, the agent's tensor as alone)
         norms = [torch.stack([torch.linalg.vector_norm(grad.movedim(dim, 0).flatten(1), 2.0, dim=1)
                               for grad, dim in grads], 1) for grads in per_group]  # per group (N, P)

@@ -26,7 +26,8 @@ recipe for N agents:
 
 So agent ``i`` of an N-agent run is its separate run, seed ``seed + i``, bit for bit, with
 ``train.agents_matmul=per_agent`` (the default; tested for N = 4 against separate runs, DDPG,
-and for N = 2 with ``algo=td3``, eager and compiled); ``algo=sac`` is refused (``STACK_ONLY``);
+and for N = 2 with ``algo=td3``, eager and compiled, and ``algo=sac``, eager: compiled SAC stacks
+are refused, ``check_stackable``);
 ``batched`` trades that for speed (``agents.stacking``).
 
 Layout (each agent's directory is what its separate run writes, so the report, the sweep and
@@ -200,8 +201,8 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 
 
-#: What the stack trains only at these values, by key: SAC's temperature and sampled actions are
-#: not stacked yet (``agents.stacking``). Refused rather than half supported; a Hydra multirun job
+#: What the stack trains only at these values, by key (every ``ALGORITHMS`` builder that declares
+#: its stacking seams: DDPG, TD3, SAC). Refused rather than half supported; a Hydra multirun job
 #: meanwhile. The env-side switches (``obs=`` kinds,
 #: ``action=`` maps, the wear weights, every key of the author-code readings: the actor's linear
 #: head, the command map, the reset, the observation normalisation, the error integral, the valve
@@ -209,7 +210,7 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
 #: (``tests/integration/test_agents.py``): they live in the env, in each agent's own modules
 #: (its actor's layers, its noise, its keep rule) or in the shapes of every agent alike.
 STACK_ONLY = {
-    "algo.name": ("ddpg", "td3"),
+    "algo.name": ("ddpg", "td3", "sac"),
 }
 
 
@@ -232,6 +233,14 @@ def check_stackable(plan: TrainPlan) -> None:
         # CAPS stacks bit for bit in eager mode only: compiled, Inductor fuses the backward of the
         # terms' per-sample norms over (N, B) otherwise than over one agent's (B,), a last-bit
         # difference in the gradients (measured, tests/unit/test_stacking.py). Refused, not inexact.
+        # SAC stacks bit for bit in eager mode only: compiled, Inductor gives the separate run's two
+        # reparameterisation draws the seeds in the other order (the actor's first), and with that
+        # order matched the agents still differ in the last bit (4e-9 on a parameter after 5
+        # updates; measured, 2026-12-16): refused, not inexact, as CAPS is.
+        if stage_cfg.algo.name == "sac" and stage_cfg.agent.compile:
+            raise ConfigError("algo=sac with agent.compile=true: the compiled SAC update of stacked agents rounds "
+                              "differently from a separate run's (train.agents > 1); set agent.compile=false (each "
+                              "agent then equals its eager separate run, bit for bit), or train separate runs")
         if caps_enabled(stage_cfg.agent.caps) and stage_cfg.agent.compile:
             raise ConfigError("agent.caps with agent.compile=true: the compiled CAPS terms of stacked agents round "
                               "differently from a separate run's (train.agents > 1); set agent.compile=false (each "
