@@ -13,6 +13,11 @@ For each N (default 1, 2, 4, 8, 16, 32), in a fresh subprocess (so its peak RSS 
 - the **wall time** of that curriculum, and the subprocess's **peak RSS** (``ru_maxrss``: the
   networks, N replay buffers of ``agent.buffer_size`` included, the env, torch itself).
 
+``--algo td3`` (any stackable ``algo=``) measures that algorithm instead of the paper's DDPG: its
+stacked and single updates (TD3: the critic phase every update, the actor phase every second,
+so an agent-update is one update of either kind, as in training) and its curriculum; the results
+then go to ``results/agents_scaling_<algo>.json``.
+
 Targets (issue 17, 2 cores): at N = 8 at least 5x the N = 1 agent-updates/s; at N = 32 peak RSS
 <= 4 GB; 5 agents' full graded curriculum in <= 2x one agent's (run ``--scale 1 --agents 1 5``).
 Writes ``results/agents_scaling.json`` (``--scale`` other than 0.1: ``agents_scaling_scale<s>``).
@@ -45,27 +50,29 @@ def _batch(lead: tuple) -> list:
             torch.zeros(*lead, BATCH, 1, dtype=torch.bool), torch.zeros(*lead, BATCH, 1, dtype=torch.bool)]
 
 
-def _update_call(n: int, matmul: str | None, compile: bool):
+def _update_call(n: int, matmul: str | None, compile: bool, algo: str = "ddpg"):
     """``(call, agent-updates per call)``: ``matmul`` None is the single agent's own update (the reference)."""
     import torch
 
     from valve_torchrl.agents.builder import make_agent, make_update
     from valve_torchrl.agents.stacking import make_agents_update, stack_agents
     from valve_torchrl.config import AgentConfig, ExplorationConfig
+    from valve_torchrl.config.schemas import ALGO_SCHEMAS
     from valve_torchrl.envs.valve_env import ValveEnv
 
     spec = ValveEnv(batch_size=[1]).action_spec_unbatched
     n = 1 if matmul is None else n
-    agents = []
+    agents, streams = [], []
     for i in range(n):
         torch.manual_seed(i)
-        agents.append(make_agent(AgentConfig(), ExplorationConfig(), spec))
+        agents.append(make_agent(AgentConfig(), ExplorationConfig(), spec, algo=ALGO_SCHEMAS[algo]()))
+        streams.append(torch.Generator().manual_seed(i))  # TD3's smoothing noise: each agent's own stream
     batch = _batch((n,) if matmul else ())
     if matmul is None:
         update = make_update(agents[0], 1.0, compile)
         call = lambda: update(*batch)  # noqa: E731
     else:
-        stacked = make_agents_update(stack_agents(agents, matmul), [1.0] * n, compile)
+        stacked = make_agents_update(stack_agents(agents, matmul), [1.0] * n, compile, streams)
         call = lambda: stacked(None, *batch)  # noqa: E731
     for _ in range(20):  # compile and warm up
         call()
@@ -88,7 +95,7 @@ def _updates_per_s(calls: dict, seconds: float, rounds: int = 15) -> dict[str, f
     return {name: statistics.median(r) for name, r in rates.items()}
 
 
-def one(n: int, mode: str, scale: float, matmul: str, compile: bool, seconds: float) -> dict:
+def one(n: int, mode: str, scale: float, matmul: str, compile: bool, seconds: float, algo: str = "ddpg") -> dict:
     """What is measured for ``n`` agents in ``mode`` (this process: ``--one N --mode M``).
 
     One stacking mode a process: Dynamo caches the stacked update's graph by its code object and,
@@ -102,15 +109,16 @@ def one(n: int, mode: str, scale: float, matmul: str, compile: bool, seconds: fl
     from valve_torchrl.training.curriculum import run_training
 
     setup(1)  # as training runs (threads: 1): two OpenMP threads on a shared machine spin-wait
-    out = {"n_agents": n}
+    out = {"n_agents": n, "algo": algo}
     # The single agent's update is the reference of every N, timed interleaved with the stacks
-    calls = {"single": _update_call(1, None, compile), mode: _update_call(n, mode, compile)}
+    calls = {"single": _update_call(1, None, compile, algo), mode: _update_call(n, mode, compile, algo)}
     out["updates_per_s"] = _updates_per_s(calls, 2 * seconds)
     out["ratio_to_single"] = {mode: out["updates_per_s"][mode] / out["updates_per_s"]["single"]}
     out["load_average"] = list(os.getloadavg())
     if scale > 0 and mode == matmul:
         over = ["curriculum=graded", f"curriculum.budget_scale={scale}", "seed=0", "train.progress=false",
-                "logger=none", f"train.agents={n}", f"train.agents_matmul={matmul}", f"agent.compile={compile}"]
+                "logger=none", f"train.agents={n}", f"train.agents_matmul={matmul}", f"agent.compile={compile}",
+                f"algo={algo}"]
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             plan = train_plan(compose("train", over))
         with tempfile.TemporaryDirectory() as tmp:
@@ -142,12 +150,13 @@ def main() -> dict:
                         help="the N that also run the curriculum (default: every N of --agents)")
     parser.add_argument("--matmul", default="per_agent", help="train.agents_matmul of the curriculum")
     parser.add_argument("--no-compile", dest="compile", action="store_false")
+    parser.add_argument("--algo", default="ddpg", help="algo= of the agents (ddpg | td3)")
     parser.add_argument("--seconds", type=float, default=3.0, help="timing of each update measurement")
     parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--mode", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one is not None:
-        print(json.dumps(one(args.one, args.mode, args.scale, args.matmul, args.compile, args.seconds)))
+        print(json.dumps(one(args.one, args.mode, args.scale, args.matmul, args.compile, args.seconds, args.algo)))
         return {}
     load_before = os.getloadavg()
     rows = []
@@ -156,7 +165,8 @@ def main() -> dict:
         row = {"n_agents": n, "updates_per_s": {}, "ratio_to_single": {}, "single_per_mode": {}}
         for mode in (args.matmul, *(m for m in ("per_agent", "batched") if m != args.matmul)):
             cmd = [sys.executable, __file__, "--one", str(n), "--mode", mode, "--scale", str(scale),
-                   "--matmul", args.matmul, "--seconds", str(args.seconds), *([] if args.compile else ["--no-compile"])]
+                   "--matmul", args.matmul, "--seconds", str(args.seconds), "--algo", args.algo,
+                   *([] if args.compile else ["--no-compile"])]
             env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
             done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
             if done.returncode:
@@ -195,9 +205,11 @@ def main() -> dict:
         verdicts["n5_curriculum_ratio"] = {"ratio": ratio, "target": 2.0, "verdict": verdict(ratio, 2.0, False)}
     for name, v in verdicts.items():
         print(f"{name}: {v.get('ratio', v.get('value')):.2f} (target {v['target']}): {v['verdict']}")
-    results = {"scale": args.scale, "matmul": args.matmul, "compile": args.compile, "batch": BATCH,
+    results = {"algo": args.algo, "scale": args.scale, "matmul": args.matmul, "compile": args.compile, "batch": BATCH,
                "load_average_before": list(load_before), "rows": rows, "verdicts": verdicts}
     name = "agents_scaling" if args.scale == 0.1 else f"agents_scaling_scale{args.scale:g}"
+    if args.algo != "ddpg":
+        name = name.replace("agents_scaling", f"agents_scaling_{args.algo}")
     print("wrote", write_results(name, results))
     return results
 
