@@ -370,8 +370,8 @@ def test_compiled_td3_agents_stacked_are_their_compiled_separate_agents():
     for i, seed in enumerate(SEEDS):
         untrained = _td3_agent(seed, True)
         moved = [not torch.equal(a, b) for a, b in zip(reference[i][0].param_groups[0], untrained.param_groups[0],
-                                                         strict=True)]
-        assert all(moved), f"agent {i}: the compiled actor phase stepped the actor"
+                                                         strict=True) if a.requires_grad]  # not TanhModule's bounds
+        assert moved and all(moved), f"agent {i}: the compiled actor phase stepped the actor"
 
 
 # SAC stacked: one log alpha per agent (its own Adam group, not clipped), the two reparameterisation
@@ -424,6 +424,19 @@ def test_each_stacked_sac_agent_is_its_separate_agent_bit_for_bit(fast):
     alphas = [float(a.loss.log_alpha) for a in stack.agents]
     assert all(a != 0.0 for a in alphas) and len(set(alphas)) == len(alphas)
     assert stack.clip_of == [0, 1, None]
+
+
+def test_stacked_sac_agents_with_a_fixed_alpha_are_their_separate_agents():
+    """algo.fixed_alpha=true: log alpha a buffer (no Adam group), each agent's view of the (N,) stack."""
+    def make(seed, fast):
+        torch.manual_seed(seed)
+        return make_agent(CFG, ExplorationConfig(kind="none"), SPEC, fast_path=fast,
+                          algo=dataclasses.replace(SAC, fixed_alpha=True, alpha_init=0.2))
+
+    reference = _run_separate(make, True)
+    stack, streams, losses = _run_stacked(make, True)
+    _assert_td3_equal(reference, stack, streams, losses)
+    assert len(stack.groups) == 2 and [float(a.loss.log_alpha.exp()) for a in stack.agents] == pytest.approx([0.2] * 3)
 
 
 def test_the_stacked_sac_loss_is_sacloss_on_the_draws_it_makes():

@@ -96,7 +96,8 @@ def make_sac_loss(actor, critics: list, action_spec, gamma: float, tau: float, *
     loss = kind(actor, list(critics), num_qvalue_nets=len(critics), loss_function=loss_function,
                 alpha_init=alpha_init, fixed_alpha=fixed_alpha,
                 target_entropy="auto" if target_entropy is None else float(target_entropy),
-                action_spec=action_spec, delay_actor=False, delay_qvalue=True, reduction=reduction)
+                action_spec=action_spec, delay_actor=False, delay_qvalue=True, reduction=reduction,
+                **({"scalar_output_mode": "exclude"} if reduction == "none" else {}))  # per-sample: no alpha/entropy
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     _ = loss.target_entropy  # TorchRL registers it as a buffer on first use: here, so the state dict is whole
     return loss, (FusedSoftUpdate if fast_path else SoftUpdate)(loss, tau=tau)
