@@ -235,9 +235,10 @@ def check_stackable(plan: TrainPlan) -> None:
         # difference in the gradients (measured, tests/unit/test_stacking.py). Refused, not inexact.
         # SAC stacks bit for bit in eager mode only: compiled, Inductor gives the separate run's two
         # reparameterisation draws their seeds in the other order (the actor's first), and with
-        # that order matched the stacked actor loss still rounds otherwise on some updates (3e-8
-        # on the loss, 1e-9 to 7e-9 on a parameter after 5 updates; measured 2026-12-16): refused,
-        # not inexact, as CAPS is.
+        # that order matched the stacked update still rounds otherwise on some updates (3e-8 on
+        # the actor loss, 1e-9 to 2e-7 on a parameter after 5 updates, with a learned alpha or a
+        # fixed alpha = 1, so not the temperature's exp; measured 2026-12-16, not traced further):
+        # refused, not inexact, as CAPS is.
         if stage_cfg.algo.name == "sac" and stage_cfg.agent.compile:
             raise ConfigError("algo=sac with agent.compile=true: the compiled SAC update of stacked agents rounds "
                               "differently from a separate run's (train.agents > 1); set agent.compile=false (each "
