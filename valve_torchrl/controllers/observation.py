@@ -178,13 +178,15 @@ class History(Observer):
         self.past = fill if mask is None else torch.where(mask[:, None], fill, self.past)
 
     def observe(self, y, e, int_e, x=None):
+        if y.dim() == 1:  # the env's (B,): one concatenation (issue 15's env.step budget; the same values)
+            return torch.cat([y[:, None], e[:, None], int_e[:, None], self.past], 1)
         B, m = self.past.shape
         past = self.past.view(B, *([1] * (y.dim() - 1)), m).expand(*y.shape, m)
         return torch.cat([torch.stack([y, e, int_e], -1), past], -1)
 
     def record(self, y, u):
-        newest = torch.stack([y.reshape(-1), u.reshape(-1).to(y.dtype)], -1)
-        self.past = torch.cat([newest, self.past[:, :-2]], 1)
+        # newest pair first, the oldest pair dropped: one concatenation of (B, 1), (B, 1), (B, 2k - 2)
+        self.past = torch.cat([y.reshape(-1, 1), u.reshape(-1, 1).to(y.dtype), self.past[:, :-2]], 1)
 
 
 def make_observer(kind: str, k: int | None = None) -> Observer:

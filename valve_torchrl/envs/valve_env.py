@@ -177,6 +177,7 @@ class ValveEnv(EnvBase):
         self._wear_weights = (rc.travel_weight, rc.reversal_weight, rc.command_weight)
         zeros = torch.zeros(B, dtype=torch.float64, device=self.device)
         self._wear = WearCounter(zeros, zeros) if any(self._wear_weights) else None  # reset at every reset
+        self._wear_row = torch.tensor(self._wear_weights, dtype=torch.float64, device=self.device)  # (3,)
         self.disturbances = disturbances or Disturbances()
         self.reference_base, self.reference_high = float(reference_base), int(reference_high)
         self._engine_reset = ENV_RESETS.get(reset)
@@ -372,12 +373,14 @@ class ValveEnv(EnvBase):
         if rec is None:
             # No plant-input disturbance and valve.boundary=stick: the held command cannot move the valve after the sample
             # instant (|u - x| <= fS once it has stuck or slipped; plant.loop's hold), so the
-            # step's u and x are their values now at every simulator step, and one column counts
+            # step's u and x are their values now at every simulator step, and one step counts
             # the same travel, reversals and |du| as the whole trace (the rest adds zeros, which
             # WearCounter skips), at a fraction of the cost of recording it.
-            u_seg, x_seg = self.engine.u[:, None], self.engine.x[:, None]
+            wear = self._wear.step(self.engine.u, self.engine.x)  # (B, 3): travel %, reversal, |du| %
         else:
-            u_seg, x_seg = rec.u, rec.x
-        wear = self._wear.update(u_seg, x_seg)  # travel %, reversals, |du| %, each (B,)
-        cost = sum(w * v for w, v in zip(self._wear_weights, wear, strict=True) if w)
-        return {"cost": cost, **{key: v[:, None].to(torch.float32) for key, v in zip(WEAR_KEYS, wear, strict=True)}}
+            wear = torch.stack(self._wear.update(rec.u, rec.x), 1)
+        # w_t travel + w_r reversals + w_c |du|, summed in that order as a plain sum of the three
+        # products would be (a reduction over 3 columns adds them one by one; zero weights add +0)
+        cost = (wear * self._wear_row).sum(1)
+        entries = wear.to(torch.float32)
+        return {"cost": cost, **{key: entries[:, i:i + 1] for i, key in enumerate(WEAR_KEYS)}}

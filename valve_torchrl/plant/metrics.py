@@ -54,16 +54,25 @@ class WearCounter:
     """
 
     def __init__(self, x0: torch.Tensor, u0: torch.Tensor):
-        self.x_prev, self.u_prev = x0.to(torch.float64).clone(), u0.to(torch.float64).clone()
-        self.last_sign = torch.zeros_like(self.x_prev)  # sign of the last nonzero dx (0: none yet)
+        self.xu_prev = torch.stack([x0, u0], 1).to(torch.float64)  # (B, 2): the last (x, u)
+        self.last_sign = torch.zeros_like(self.xu_prev[:, 0])  # sign of the last nonzero dx (0: none yet)
+
+    @property
+    def x_prev(self) -> torch.Tensor:
+        """The last valve position counted, %, ``(B,)``."""
+        return self.xu_prev[:, 0]
+
+    @property
+    def u_prev(self) -> torch.Tensor:
+        """The last command counted, %, ``(B,)``."""
+        return self.xu_prev[:, 1]
 
     def reset(self, x0: torch.Tensor, u0: torch.Tensor, mask: torch.Tensor | None = None) -> None:
         """Start (the ``mask``ed runs) afresh from rest at ``(x0, u0)``, each ``(B,)``."""
         if mask is None:
             self.__init__(x0, u0)
             return
-        self.x_prev = torch.where(mask, x0.to(torch.float64), self.x_prev)
-        self.u_prev = torch.where(mask, u0.to(torch.float64), self.u_prev)
+        self.xu_prev = torch.where(mask[:, None], torch.stack([x0, u0], 1).to(torch.float64), self.xu_prev)
         self.last_sign = torch.where(mask, 0.0, self.last_sign)
 
     def update(self, u: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -75,26 +84,32 @@ class WearCounter:
             This segment's ``sum |dx|`` (%), reversals (a count, float64) and ``sum |du|`` (%),
             each ``(B,)``.
         """
+        if u.shape[1] == 1:  # one step: the same counts by fewer operations
+            return self.step(u[:, 0], x[:, 0]).unbind(1)
         u, x = u.to(torch.float64), x.to(torch.float64)
-        if u.shape[1] == 1:  # one step (the env's agent step without input noise): half the ops
-            return self._update_one(u[:, 0], x[:, 0])
         dx = torch.diff(x, dim=1, prepend=self.x_prev[:, None])
         travel = dx.abs().sum(1)
         tv = torch.diff(u, dim=1, prepend=self.u_prev[:, None]).abs().sum(1)
         reversals = self._reversals(torch.sign(dx))
-        self.x_prev, self.u_prev = x[:, -1].clone(), u[:, -1].clone()
+        self.xu_prev = torch.stack([x[:, -1], u[:, -1]], 1)
         return travel, reversals, tv
 
-    def _update_one(self, u: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """:meth:`update` for one step, ``(B,)``: the same differences; a reversal is a nonzero
-        ``dx`` of the sign opposite to the last nonzero one (``sign * last_sign < 0``)."""
-        dx = x - self.x_prev
-        sign = torch.sign(dx)
-        reversals = (sign * self.last_sign < 0).to(torch.float64)
-        tv = (u - self.u_prev).abs()
+    def step(self, u: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """One step's counts, stacked: ``(B, 3)`` float64 of ``|dx|`` (%), the reversal (0 or 1)
+        and ``|du|`` (%), for the step's command and valve position ``u``, ``x``, each ``(B,)``.
+
+        The training env's per-agent-step wear (``envs.ValveEnv``), in as few tensor operations as
+        the counts allow (its ``env.step`` budget, issue 15): a reversal is a nonzero ``dx`` of the
+        sign opposite to the last nonzero one (``sign * last_sign < 0``), as :meth:`update` counts.
+        """
+        xu = torch.stack([x, u], 1).to(torch.float64)  # a new tensor: the state aliases no caller's
+        d = xu - self.xu_prev
+        self.xu_prev = xu
+        sign = torch.sign(d[:, 0])
+        reversal = (sign * self.last_sign < 0).to(torch.float64)
         self.last_sign = torch.where(sign != 0, sign, self.last_sign)
-        self.x_prev, self.u_prev = x.clone(), u.clone()
-        return dx.abs(), reversals, tv
+        size = d.abs()
+        return torch.stack([size[:, 0], reversal, size[:, 1]], 1)
 
     def _reversals(self, sign: torch.Tensor) -> torch.Tensor:
         """Sign changes between consecutive nonzero entries, carrying the last sign across segments."""
