@@ -272,28 +272,28 @@ def _td3_agent(seed: int, fast: bool):
     return make_agent(CFG, ExplorationConfig(), SPEC, fast_path=fast, algo=TD3)
 
 
-def _td3_separate(fast: bool, compile: bool = False):
-    """Each TD3 agent alone (make_update, the global RNG): per update it took, its losses (None where
-    a phase did not run), and where its RNG ended."""
+def _run_separate(make, fast: bool, compile: bool = False, first_updates=(0, 0, 0)):
+    """Each agent alone (make_update, the global RNG): per update it took, its losses (None where a
+    phase did not run), and where its RNG ended."""
     out = []
     for i, seed in enumerate(SEEDS):
         torch._dynamo.reset()
-        agent = _td3_agent(seed, fast)
-        update = make_update(agent, CLIPS[i], compile=compile, first_update=FIRST_UPDATES[i])
+        agent = make(seed, fast)
+        update = make_update(agent, CLIPS[i], compile=compile, first_update=first_updates[i])
         losses = [update(*_batch(i, k)) for k, row in enumerate(ACTIVE) if row[i]]
         out.append((agent, losses, torch.get_rng_state()))
     return out
 
 
-def _td3_stacked(fast: bool, compile: bool = False):
+def _run_stacked(make, fast: bool, compile: bool = False, first_updates=(0, 0, 0)):
     torch._dynamo.reset()
     agents, streams = [], []
     for seed in SEEDS:
-        agents.append(_td3_agent(seed, fast))
+        agents.append(make(seed, fast))
         streams.append(torch.Generator())
         streams[-1].set_state(torch.get_rng_state())  # as training.agents._stream starts it
     stack = stack_agents(agents)
-    update = make_agents_update(stack, CLIPS, compile=compile, streams=streams, first_updates=FIRST_UPDATES)
+    update = make_agents_update(stack, CLIPS, compile=compile, streams=streams, first_updates=first_updates)
     losses = [[] for _ in SEEDS]
     for k, row in enumerate(ACTIVE):
         tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
@@ -326,8 +326,8 @@ def _assert_td3_equal(reference, stack, streams, losses):
 
 @pytest.mark.parametrize("fast", [True, False])
 def test_each_stacked_td3_agent_is_its_separate_agent_bit_for_bit(fast):
-    reference = _td3_separate(fast)
-    stack, streams, losses = _td3_stacked(fast)
+    reference = _run_separate(_td3_agent, fast, first_updates=FIRST_UPDATES)
+    stack, streams, losses = _run_stacked(_td3_agent, fast, first_updates=FIRST_UPDATES)
     _assert_td3_equal(reference, stack, streams, losses)
     # The delay ran on each agent's own count: the actor phase ran on some updates only
     for i, (_, ref_losses, _) in enumerate(reference):
@@ -364,8 +364,8 @@ def test_compiled_td3_agents_stacked_are_their_compiled_separate_agents():
     draw from its stream (Inductor's generator, as its separate run's compiled critic phase draws
     it), against its compiled separate agent, bit for bit. The separate agents' actors step (the
     phases compile one graph each: ``agents.builder.compiled``'s ``role``)."""
-    reference = _td3_separate(True, compile=True)
-    stack, streams, losses = _td3_stacked(True, compile=True)
+    reference = _run_separate(_td3_agent, True, compile=True, first_updates=FIRST_UPDATES)
+    stack, streams, losses = _run_stacked(_td3_agent, True, compile=True, first_updates=FIRST_UPDATES)
     _assert_td3_equal(reference, stack, streams, losses)
     for i, seed in enumerate(SEEDS):
         untrained = _td3_agent(seed, True)
@@ -382,37 +382,6 @@ SAC = SACAlgoConfig()
 def _sac_agent(seed: int, fast: bool):
     torch.manual_seed(seed)
     return make_agent(CFG, ExplorationConfig(kind="none"), SPEC, fast_path=fast, algo=SAC)
-
-
-def _run_separate(make, fast: bool, compile: bool = False, first_updates=(0, 0, 0)):
-    """Each agent alone (make_update, the global RNG): per update it took, its losses, and where its RNG ended."""
-    out = []
-    for i, seed in enumerate(SEEDS):
-        torch._dynamo.reset()
-        agent = make(seed, fast)
-        update = make_update(agent, CLIPS[i], compile=compile, first_update=first_updates[i])
-        losses = [update(*_batch(i, k)) for k, row in enumerate(ACTIVE) if row[i]]
-        out.append((agent, losses, torch.get_rng_state()))
-    return out
-
-
-def _run_stacked(make, fast: bool, compile: bool = False, first_updates=(0, 0, 0)):
-    torch._dynamo.reset()
-    agents, streams = [], []
-    for seed in SEEDS:
-        agents.append(make(seed, fast))
-        streams.append(torch.Generator())
-        streams[-1].set_state(torch.get_rng_state())  # as training.agents._stream starts it
-    stack = stack_agents(agents)
-    update = make_agents_update(stack, CLIPS, compile=compile, streams=streams, first_updates=first_updates)
-    losses = [[] for _ in SEEDS]
-    for k, row in enumerate(ACTIVE):
-        tensors = [torch.stack(parts) for parts in zip(*(_batch(i, k) for i in range(len(SEEDS))), strict=True)]
-        out, ran = update(torch.tensor(row, dtype=torch.bool), *tensors)
-        for i, on in enumerate(row):
-            if on:
-                losses[i].append(tuple(o[i] if ran[j, i] else None for j, o in enumerate(out)))
-    return stack, streams, losses
 
 
 @pytest.mark.parametrize("fast", [True, False])
