@@ -298,10 +298,11 @@ def find_training_runs(root: str | Path, arm_by: str = "curriculum") -> list[Tra
         keys_of: dict[str, list[str]] = {}
         for k, name in first.items():
             keys_of.setdefault(name, []).append(k)
-        budget = {r.key: _budget_of(r.run_dir) for r in runs}
+        run_of = {r.key: r.run_dir for r in runs}
         taken: dict[str, str] = {}
         for name, keys in keys_of.items():
-            by_budget = len({budget[k] for k in keys}) == len(keys)
+            budget = {k: _budget_of(run_of[k]) for k in keys} if len(keys) > 1 else {}  # read where names collide
+            by_budget = len(set(budget.values())) == len(keys)
             for k in keys:
                 taken[k] = name if len(keys) == 1 else (f"{name} @ budget {budget[k]:g}" if by_budget
                                                         else f"{name} [{k[:6]}]")
