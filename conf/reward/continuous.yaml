@@ -15,3 +15,5 @@ clip: null          # RewardClipping transform instead, e.g. reward.clip=[0,1]
 travel_weight: 0.0    # wear costs per agent step (0: off): reward -= weight x the step's valve travel %,
 reversal_weight: 0.0  # x its valve reversals, and x |u_t - u_{t-1}| % (counted as plant/metrics.py does)
 command_weight: 0.0
+travel_budget: null   # a travel budget, % per agent step (null: off): travel_weight becomes lambda_0 of a
+travel_dual_lr: 0.001 # multiplier updated every round, lambda <- max(0, lambda + lr (travel/step - budget))

@@ -213,6 +213,18 @@ class RewardConfig:
     travel_weight: float = 0.0
     reversal_weight: float = 0.0
     command_weight: float = 0.0
+    # A travel budget instead of a fixed price (training.dual, README "Studies", issue 15): null (off,
+    # today's behaviour bit for bit) or the budget in % of valve travel per agent step, the mean over
+    # an agent's frames of one collection round. With a budget, travel_weight is the Lagrange
+    # multiplier's initial value lambda_0, and after every round lambda <- max(0, lambda + eta (mean
+    # travel per step - budget)), eta = travel_dual_lr (weight per %/step of excess).
+    travel_budget: float | None = None
+    # 1e-3: the fixed weights that moved the screen's agents lie at 0.01-0.03 (README "Studies"), and an
+    # agent of obs=history spends about 0.8 %/step against budgets of 0.1-0.4 %/step, so an excess of
+    # 0.5 %/step raises lambda by 5e-4 a round: from 0 to the best fixed weight, 0.01, in about 20
+    # rounds (1,000 episodes at env.num_envs=50), a tenth of a curriculum at budget_scale=1, slower than
+    # the critic follows the reward it prices (a faster dual step makes lambda overshoot and oscillate).
+    travel_dual_lr: float = 1e-3
 
 
 @dataclass

@@ -117,6 +117,12 @@ def validate_reward(reward: RewardConfig) -> None:
     for key in ("travel_weight", "reversal_weight", "command_weight"):
         w = getattr(reward, key)
         require(w >= 0 and w < float("inf"), f"reward.{key}", ">= 0 and finite (a wear cost, subtracted)", w)
+    # A budget prices the travel with a multiplier that rises while the agent overspends; a reward
+    # clip would cut the priced reward off at its bounds, so the multiplier could rise without
+    # bound and without effect (training.dual)
+    require(reward.travel_budget is None or reward.clip is None, "reward.travel_budget",
+            "null with reward.clip set (the clip hides the travel cost the budget's multiplier prices)",
+            reward.travel_budget)
 
 
 def validate_env(env: EnvConfig, sim_dt: float, agent_dt: float) -> None:

@@ -79,9 +79,13 @@ def make_agents_env(env_cfg: EnvConfig, reward_cfgs: Sequence[RewardConfig], *, 
                     disturbances: Disturbances | None = None, **env_kwargs) -> TransformedEnv:
     """``make_env`` for ``len(seeds)`` agents of ``env_cfg.num_envs`` envs each (see the module doc).
 
-    ``reward_cfgs`` holds each agent's reward config; they may differ in ``scale`` only. Where the
-    scales differ, the ``RewardScaling`` transform gets one scale per env (its agent's): the same
-    float32 product per reward as each separate run's, ``x 1`` included, which is exact.
+    ``reward_cfgs`` holds each agent's reward config; they may differ in ``scale``, ``travel_weight``,
+    ``travel_budget`` and ``travel_dual_lr`` only (``training.plan.BATCHABLE``). Where the scales
+    differ, the ``RewardScaling`` transform gets one scale per env (its agent's): the same float32
+    product per reward as each separate run's, ``x 1`` included, which is exact. Where the travel
+    weights differ, each env's travel price is its agent's (``ValveEnv.set_travel_weight``); an
+    agent at weight 0 beside one that is not pays ``r - 0 x travel = r``, its separate run's reward
+    exactly. The budgets' multipliers are the training loop's (``training.dual``).
     ``env_kwargs``: ``make_env``'s own (``io``, ``valve_clip``, ``valve_boundary``).
     """
     E, n = env_cfg.num_envs, len(seeds)
@@ -91,6 +95,9 @@ def make_agents_env(env_cfg: EnvConfig, reward_cfgs: Sequence[RewardConfig], *, 
     first = reward_cfgs[0]
     if first.clip is None and any(s != 1.0 for s in scales):  # build the scaling transform at all
         first = type(first)(**{**vars(first), "scale": next(s for s in scales if s != 1.0)})
+    weights = [float(r.travel_weight) for r in reward_cfgs]
+    if any(w != 0.0 for w in weights):  # count the wear at all (each env's price is set below)
+        first = type(first)(**{**vars(first), "travel_weight": next(w for w in weights if w != 0.0)})
     batched = type(env_cfg)(**{**vars(env_cfg), "num_envs": n * E})
     env = make_env(batched, first, plant_kind=plant_kind, k=k, T=T, L=L, f_s=f_s, f_d=f_d, sim_dt=sim_dt,
                    agent_dt=agent_dt, disturbances=disturbances, base_cls=AgentsValveEnv, seeds=seeds,
@@ -99,4 +106,6 @@ def make_agents_env(env_cfg: EnvConfig, reward_cfgs: Sequence[RewardConfig], *, 
         scaling = [t for t in env.transform if isinstance(t, RewardScaling)]
         per_env = torch.tensor(scales, dtype=scaling[0].scale.dtype).repeat_interleave(E)[:, None]
         scaling[0].scale = per_env.clamp_min(1e-6).to(scaling[0].scale.device)
+    if len(set(weights)) > 1:
+        env.base_env.set_travel_weight(torch.tensor(weights, dtype=torch.float64).repeat_interleave(E))
     return env

@@ -22,8 +22,10 @@ valve reversals and ``reward.command_weight`` x ``|u_t - u_{t-1}|`` (%), counted
 ``plant.metrics.WearCounter`` from the step's simulator steps exactly as the evaluation's metrics
 count them (an episode's costs sum to ``compute_metrics`` of its trace). The costs are paid on
 every step, the terminal one too (where the out-of-range penalty replaces the tracking reward).
-With any weight set, the step's ``valve_travel``, ``valve_reversals`` and ``command_change`` are
-also in the tensordict; with all weights 0 (the default) nothing of this runs.
+With any weight set, or ``reward.travel_budget``, the step's ``valve_travel``, ``valve_reversals``
+and ``command_change`` are also in the tensordict; with all weights 0 and no budget (the default)
+nothing of this runs. The travel price may be set per env between steps (``set_travel_weight``: the
+budget's multiplier, ``training.dual``, or each agent's own weight in a stack).
 
 At reset (all envs, or those in the ``_reset`` mask) the reference and the initial flow are drawn
 independently as the author's reset function does, ``20 + randint(1..80) + U(0, 1)``, and the loop
@@ -176,8 +178,11 @@ class ValveEnv(EnvBase):
         rc = self.reward_cfg
         self._wear_weights = (rc.travel_weight, rc.reversal_weight, rc.command_weight)
         zeros = torch.zeros(B, dtype=torch.float64, device=self.device)
-        self._wear = WearCounter(zeros, zeros) if any(self._wear_weights) else None  # reset at every reset
-        self._wear_row = torch.tensor(self._wear_weights, dtype=torch.float64, device=self.device)  # (3,)
+        # A travel budget counts the travel even at lambda_0 = 0: the training loop's multiplier reads it
+        wear_on = any(self._wear_weights) or rc.travel_budget is not None
+        self._wear = WearCounter(zeros, zeros) if wear_on else None  # reset at every reset
+        # (3,): every env alike; (B, 3) once set_travel_weight gives each env its own travel price
+        self._wear_row = torch.tensor(self._wear_weights, dtype=torch.float64, device=self.device)
         self.disturbances = disturbances or Disturbances()
         self.reference_base, self.reference_high = float(reference_base), int(reference_high)
         self._engine_reset = ENV_RESETS.get(reset)
@@ -205,6 +210,44 @@ class ValveEnv(EnvBase):
         self._wear_hold = self.plant.boundary != "stick"  # the hold can move the valve: record every step
         self._make_spec()
         self._set_seed(seed)
+
+    def set_travel_weight(self, weight) -> None:
+        """Price the valve travel at ``weight`` per % of travel from the next step on.
+
+        The travel budget's multiplier (``training.dual``), and each agent's own weight in a stack of
+        agents (``envs.agents_env``), set between collection rounds.
+
+        Parameters
+        ----------
+        weight : float or sequence of B floats or tensor of shape ``(B,)``
+            Reward per % of valve travel, ``>= 0`` and finite; per env if ``(B,)``. Held in float64,
+            as the config's weights are: pass Python floats or float64 (a float32 ``0.05`` is
+            another number, ``0.05000000075``).
+
+        Raises
+        ------
+        RuntimeError
+            If the env counts no wear (built with every wear weight 0 and no ``travel_budget``).
+        ValueError
+            For a negative or non-finite weight, or one of the wrong size.
+        """
+        if self._wear is None:
+            raise RuntimeError("set_travel_weight: this env counts no wear (every reward.*_weight is 0 and "
+                               "reward.travel_budget is null); build it with a weight or a budget")
+        B = self.batch_size[0]
+        w = torch.as_tensor(weight, dtype=torch.float64).to(self.device).reshape(-1)
+        if w.numel() not in (1, B):
+            raise ValueError(f"set_travel_weight: one weight or one per env (B = {B}), got {w.numel()}")
+        if not bool(torch.isfinite(w).all()) or bool((w < 0).any()):
+            raise ValueError(f"set_travel_weight: weights must be >= 0 and finite, got {w.tolist()}")
+        row = self._wear_row.expand(B, 3).clone()  # the reversal and |du| prices stay the config's
+        row[:, 0] = w
+        self._wear_row = row
+
+    @property
+    def travel_weight(self) -> torch.Tensor:
+        """The travel price of each env, ``(B,)`` float64 (reward per % of valve travel)."""
+        return self._wear_row.expand(self.batch_size[0], 3)[:, 0]
 
     # ------------------------------------------------------------------ specs
     def _make_spec(self) -> None:
@@ -380,7 +423,9 @@ class ValveEnv(EnvBase):
         else:
             wear = torch.stack(self._wear.update(rec.u, rec.x), 1)
         # w_t travel + w_r reversals + w_c |du|, summed in that order as a plain sum of the three
-        # products would be (a reduction over 3 columns adds them one by one; zero weights add +0)
+        # products would be (a reduction over 3 columns adds them one by one; zero weights add +0).
+        # The row is (3,) or per env (B, 3): the same products either way, so one weight set per env
+        # is the shared weight bit for bit.
         cost = (wear * self._wear_row).sum(1)
         entries = wear.to(torch.float32)
         return {"cost": cost, **{key: entries[:, i:i + 1] for i, key in enumerate(WEAR_KEYS)}}

@@ -83,6 +83,7 @@ from valve_torchrl.training.curriculum import (
 )
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.plan import AGENTS_FILE, TrainPlan
+from valve_torchrl.training.dual import make_travel_dual
 from valve_torchrl.training.replay import make_replay_buffer, prioritized
 from valve_torchrl.training.resume import (
     announce_fresh_start,
@@ -101,6 +102,7 @@ from valve_torchrl.training.stage import (
     _checkpoint,
     _checkpoints_to_restore,
     _declared,
+    _dual_step,
     _log_round,
     _progress,
     _restore,
@@ -254,6 +256,10 @@ def check_stackable(plan: TrainPlan) -> None:
                           "collector's random warm-up actions draw from one global stream, not one per agent")
     if "reward.scale" in cfg.train.axes and cfg.reward.clip is not None:
         raise ConfigError("train.axes: reward.scale has no effect under reward.clip (the clip replaces the scaling)")
+    if "reward.travel_dual_lr" in cfg.train.axes and cfg.reward.travel_budget is None and \
+            "reward.travel_budget" not in cfg.train.axes:
+        raise ConfigError("train.axes: reward.travel_dual_lr has no effect without reward.travel_budget (the "
+                          "multiplier it steps exists only under a budget)")
 
 
 def _median(values: Sequence[float]) -> float:
@@ -309,13 +315,15 @@ def train_agents_stage(
     for rb, stream in zip(rbs, streams, strict=True):
         rb.set_rng(stream)
     states = [TrainingState() for _ in range(n)]
+    duals = [make_travel_dual(c.reward) for c in cfgs]  # each agent's travel budget's multiplier, or None
 
     # Restore each agent (its checkpoint, or a warm start), then stack them
     signatures = [{**network_signature(c, action_spec), **a.signature} for c, a in zip(cfgs, agents, strict=True)]
     for i, (resumed, warm) in enumerate(restore):
         configured_lrs = learning_rates(agents[i].optim)
         _restore(resumed or warm, signatures[i], agents[i], rbs[i], states[i], resumed=resumed is not None,
-                 carry_replay=carry_replay, where=out_dirs[i] / "checkpoint.pt" if resumed else init_from[i])
+                 carry_replay=carry_replay, where=out_dirs[i] / "checkpoint.pt" if resumed else init_from[i],
+                 dual=duals[i])
         if warm is not None:  # a warm start trains with this run's learning rates, not the source's
             apply_learning_rates(agents[i].optim, configured_lrs, init_from[i], lr_keys(cfgs[i].agent, configured_lrs))
         if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
@@ -353,8 +361,8 @@ def train_agents_stage(
             streams[i].set_state(resumed["rng"]["torch"])
             env_rngs[i].set_state(resumed["rng"]["env"])
             trim_scalar_logs(out_dirs[i] / "logs", states[i].episodes)  # logged again below
-    writers = [MetricsWriter(d / "metrics.csv", metrics_columns(a.loss_names), keep_rows=s.episodes)
-               for d, a, s in zip(out_dirs, agents, states, strict=True)]
+    writers = [MetricsWriter(d / "metrics.csv", metrics_columns(a.loss_names, dual is not None), keep_rows=s.episodes)
+               for d, a, s, dual in zip(out_dirs, agents, states, duals, strict=True)]
     loggers = [make_logger(c.logger, d, f"{st.name}_s{c.seed}") if not finished[i] else None
                for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
     bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
@@ -365,7 +373,14 @@ def train_agents_stage(
     # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
     t0 = [time.perf_counter() - s.wall_s for s in states]
     last_ckpt = [s.episodes for s in states]
-    trackers = [_RoundTracker(E, float(f["loc"][1]), float(f["scale"][1])) for f in faces]
+    trackers = [_RoundTracker(E, float(f["loc"][1]), float(f["scale"][1]), travel=dual is not None)
+                for f, dual in zip(faces, duals, strict=True)]
+    if any(dual is not None for dual in duals):  # each budget's multiplier prices its agent's first round
+        weights = env.base_env.travel_weight.clone()
+        for i, dual in enumerate(duals):
+            if dual is not None:
+                weights[i * E:(i + 1) * E] = dual.weight
+        env.base_env.set_travel_weight(weights)
     try:
         batches = iter(collector)
         while not all(s.done for s in states):
@@ -379,7 +394,8 @@ def train_agents_stage(
             new_rows = []
             for i in (i for i in range(n) if active[i]):
                 rows = _log_round(trackers[i], losses[i], time.perf_counter() - t0[i], stages[i], agents[i],
-                                  states[i], writers[i], loggers[i], None)
+                                  states[i], writers[i], loggers[i], None,
+                                  dual=_dual_step(duals[i], trackers[i], env.base_env, slice(i * E, (i + 1) * E)))
                 keeps[i].observe(states[i].returns, len(rows), agents[i].actor)
                 _validate_and_conclude(stages[i], agents[i], action_spec, states[i], len(rows), loggers[i], keeps[i],
                                        faces[i])
@@ -387,7 +403,8 @@ def train_agents_stage(
                     _checkpoint(out_dirs[i] / "checkpoint.pt", stages[i], agents[i], rbs[i], env, states[i],
                                 signatures[i], config_dicts[i] if config_dicts else None, keeps[i],
                                 agent_state=stack.state_dict(i),
-                                rng={"torch": streams[i].get_state(), "env": env_rngs[i].get_state()})
+                                rng={"torch": streams[i].get_state(), "env": env_rngs[i].get_state()},
+                                dual=duals[i])
                     last_ckpt[i] = states[i].episodes
                 new_rows += rows
             for i, (stream_state, env_state) in kept.items():  # sat this round out: as if it had not run

@@ -87,6 +87,9 @@ class AgentRun:
 #: shape) changes shapes or the env itself: a Hydra multirun job, not an agent of a stack.
 BATCHABLE = {
     "reward.scale": "the RewardScaling transform, one scale per env",
+    "reward.travel_weight": "the env's travel price, one per env (ValveEnv.set_travel_weight); lambda_0 under a budget",
+    "reward.travel_budget": "each agent's own multiplier (training.dual), set on its envs' travel price",
+    "reward.travel_dual_lr": "each agent's own multiplier (training.dual)",
     "exploration.sigma_pct": "each agent's own exploration module",
     "exploration.theta": "each agent's own exploration module",
     "exploration.decay": "each agent's own exploration module",

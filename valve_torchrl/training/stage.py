@@ -46,6 +46,7 @@ from valve_torchrl.envs.transforms import make_env, observation_affine
 from valve_torchrl.io import atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Disturbances, Waveform
 from valve_torchrl.simulation import make_disturbances, make_plant, resolve_device, simulate
+from valve_torchrl.training.dual import TravelDual, make_travel_dual
 from valve_torchrl.training.keep import KeptAgent
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.replay import (
@@ -75,10 +76,16 @@ SIGNATURE_DEFAULTS = {"algo": "ddpg", "actor_head": "tanh", "command_map": "affi
                       "error_integral": "continuous", **LEGACY_SIGNATURE}
 
 
-def metrics_columns(loss_names: tuple[str, ...]) -> tuple[str, ...]:
-    """``metrics.csv``'s columns for an agent whose losses are ``loss_names``."""
+#: ``metrics.csv``'s columns under a travel budget (``training.dual``): the multiplier the round's
+#: episodes were priced at, and the round's mean valve travel per agent step (%) it was updated from.
+DUAL_COLUMNS = ("travel_weight", "travel_per_step")
+
+
+def metrics_columns(loss_names: tuple[str, ...], travel_budget: bool = False) -> tuple[str, ...]:
+    """``metrics.csv``'s columns for an agent whose losses are ``loss_names`` (and with a travel
+    budget, ``DUAL_COLUMNS`` last: without one, today's files byte for byte)."""
     return ("episode", "return", "steps", "mean_abs_error", "sigma", *loss_names, "wall_s", "terminated",
-            "stage", "grade")
+            "stage", "grade", *(DUAL_COLUMNS if travel_budget else ()))
 
 
 METRICS_COLUMNS = metrics_columns(("loss_actor", "loss_value"))  # DDPG's
@@ -183,12 +190,13 @@ def train_stage(
     rb = make_replay_buffer(cfg.agent.buffer_size, cfg.agent.sampler)
     state = TrainingState()
     keep = make_keep_rule(cfg)
+    dual = make_travel_dual(cfg.reward)  # None without reward.travel_budget
 
     # Restore: this stage's own checkpoint (resume), or a warm start from another stage's
     signature = {**network_signature(cfg, action_spec), **agent.signature}
     configured_lrs = learning_rates(agent.optim)
     _restore(resumed or warm, signature, agent, rb, state, resumed=resumed is not None, carry_replay=carry_replay,
-             where=out_dir / "checkpoint.pt" if resumed else init_from)
+             where=out_dir / "checkpoint.pt" if resumed else init_from, dual=dual)
     if warm is not None:  # a warm start trains with this run's learning rates, not the source's
         apply_learning_rates(agent.optim, configured_lrs, init_from, lr_keys(cfg.agent, configured_lrs))
     if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
@@ -207,7 +215,8 @@ def train_stage(
     if resumed is not None:  # after the collector's own first reset, as in the uninterrupted run
         torch.set_rng_state(resumed["rng"]["torch"])
         env.base_env.rng.set_state(resumed["rng"]["env"])
-    writer = MetricsWriter(out_dir / "metrics.csv", metrics_columns(agent.loss_names), keep_rows=state.episodes)
+    writer = MetricsWriter(out_dir / "metrics.csv", metrics_columns(agent.loss_names, dual is not None),
+                           keep_rows=state.episodes)
     if resumed is not None:  # the scalars of episodes past the checkpoint are logged again below
         trim_scalar_logs(out_dir / "logs", state.episodes)
     logger = make_logger(cfg.logger, out_dir, f"{stage.name}_s{cfg.seed}")
@@ -217,18 +226,22 @@ def train_stage(
 
     # Run the rounds: collect and update, log, validate, promote or stop, checkpoint
     t0, last_ckpt = time.perf_counter() - state.wall_s, state.episodes
-    tracker = _RoundTracker(cfg.env.num_envs, float(face["loc"][1]), float(face["scale"][1]))
+    tracker = _RoundTracker(cfg.env.num_envs, float(face["loc"][1]), float(face["scale"][1]), travel=dual is not None)
+    if dual is not None:  # the multiplier prices the first round: lambda_0, or the checkpoint's
+        env.base_env.set_travel_weight(dual.weight)
     with _closing(collector, logger, bar):
         batches = iter(collector)
         while not state.done:
             tracker.start(min(cfg.env.num_envs, stage.episodes - state.episodes))
             collector.reset()  # every round starts from a reset (see the module docstring)
             losses = _collect_round(batches, collector, tracker, rb, agent, update, cfg, state)
-            rows = _log_round(tracker, losses, time.perf_counter() - t0, stage, agent, state, writer, logger, bar)
+            rows = _log_round(tracker, losses, time.perf_counter() - t0, stage, agent, state, writer, logger, bar,
+                              dual=_dual_step(dual, tracker, env.base_env))
             keep.observe(state.returns, len(rows), agent.actor)
             _validate_and_conclude(stage, agent, action_spec, state, len(rows), logger, keep, face)
             if state.done or state.episodes - last_ckpt >= cfg.train.checkpoint_every:
-                _checkpoint(out_dir / "checkpoint.pt", stage, agent, rb, env, state, signature, config_dict, keep)
+                _checkpoint(out_dir / "checkpoint.pt", stage, agent, rb, env, state, signature, config_dict, keep,
+                            dual=dual)
                 last_ckpt = state.episodes
             if on_round is not None:
                 on_round(state.state_dict())
@@ -339,23 +352,44 @@ def _collect_round(batches: Iterator, collector: Collector, tracker: _RoundTrack
     return {name: float(s) / n if n else math.nan for name, s, n in zip(agent.loss_names, sums, counts, strict=True)}
 
 
+def _dual_step(dual: TravelDual | None, tracker: _RoundTracker, env, agent_envs: slice | None = None) -> dict:
+    """The travel budget's round (``training.dual``): the multiplier the round ran at and the round's
+    mean travel per step (``DUAL_COLUMNS``), then its dual step, set on the agent's envs for the next
+    round; ``{}`` without a budget."""
+    if dual is None:
+        return {}
+    logged = {"travel_weight": dual.weight, "travel_per_step": tracker.travel_per_step()}
+    dual.update(logged["travel_per_step"])
+    if agent_envs is None:
+        env.set_travel_weight(dual.weight)
+    else:  # one agent's slice of a stack's env (training.agents)
+        weights = env.travel_weight.clone()
+        weights[agent_envs] = dual.weight
+        env.set_travel_weight(weights)
+    return logged
+
+
 def _log_round(tracker: _RoundTracker, losses: dict[str, float], wall: float, stage: StageSpec, agent: Agent,
-               state: TrainingState, writer: MetricsWriter, logger, bar) -> list[dict]:
-    """Count the round's episodes and log them: ``metrics.csv``, the scalar logger, the bar."""
+               state: TrainingState, writer: MetricsWriter, logger, bar, dual: dict | None = None) -> list[dict]:
+    """Count the round's episodes and log them: ``metrics.csv``, the scalar logger, the bar.
+
+    ``dual``: the travel budget's entries of the round (``_dual_step``), in every row and logged.
+    """
     state.rounds += 1
     sigma_pct = stage.cfg.exploration.sigma_pct * float(agent.noise.noise_scale)
+    dual = dual or {}
     rows = []
     for ep in tracker.episodes():
         state.episodes += 1
         state.returns.append(ep["return"])
         rows.append({"episode": state.episodes, **ep, "sigma": sigma_pct, **losses, "wall_s": wall,
-                     "stage": stage.name, "grade": stage.grade.name})
+                     "stage": stage.name, "grade": stage.grade.name, **dual})
     writer.write(rows)
     state.wall_s = wall
     mean_ret = sum(r["return"] for r in rows) / len(rows)
     if logger is not None:
         scalars = {"return": mean_ret, "sigma_pct": sigma_pct, **losses,
-                   "mean_abs_error": sum(r["mean_abs_error"] for r in rows) / len(rows)}
+                   "mean_abs_error": sum(r["mean_abs_error"] for r in rows) / len(rows), **dual}
         for k, v in scalars.items():
             logger.log_scalar(f"train/{k}", v, step=state.episodes)
     if bar is not None:
@@ -421,8 +455,8 @@ class _RoundTracker:
     after it (an auto-reset partial episode) and the envs beyond the round's quota are not valid.
     """
 
-    def __init__(self, n_envs: int, loc_e: float, scale_e: float):
-        self.E, self.loc_e, self.scale_e = n_envs, loc_e, scale_e
+    def __init__(self, n_envs: int, loc_e: float, scale_e: float, travel: bool = False):
+        self.E, self.loc_e, self.scale_e, self.travel = n_envs, loc_e, scale_e, travel
 
     def start(self, n_active: int) -> None:
         E = self.E
@@ -432,6 +466,8 @@ class _RoundTracker:
         self.steps = torch.zeros(E, dtype=torch.int64)
         self.abs_e = torch.zeros(E, dtype=torch.float64)
         self.terminated = torch.zeros(E, dtype=torch.bool)
+        self.travel_sum = torch.zeros((), dtype=torch.float64)  # the valid frames' valve travel, %
+        self.frames = 0
 
     def add(self, batch: TensorDict) -> torch.Tensor:
         """Account for a ``(E, S)`` batch; returns its valid-step mask."""
@@ -440,6 +476,9 @@ class _RoundTracker:
         valid = before_first & ~self.ended[:, None] & self.active[:, None]
         e = batch["next", "observation"][..., 1].to(torch.float64) * self.scale_e + self.loc_e
         self.abs_e += (e.abs() * valid).sum(1)
+        if self.travel:  # the travel budget's measure (training.dual): the frames the agent stores
+            self.travel_sum += (batch["next", "valve_travel"][..., 0].to(torch.float64) * valid).sum()
+            self.frames += int(valid.sum())
         ends = valid & done  # the step where the round's episode ends, if in this batch
         has_end = ends.any(1)
         j = ends.to(torch.int8).argmax(1)[:, None]
@@ -448,6 +487,12 @@ class _RoundTracker:
         self.terminated |= has_end & batch["next", "terminated"][..., 0].gather(1, j)[:, 0]
         self.ended |= has_end
         return valid
+
+    def travel_per_step(self) -> float:
+        """The round's mean valve travel per agent step over its valid frames, %."""
+        if not self.frames:
+            raise RuntimeError("travel_per_step: the round has no valid frames")
+        return float(self.travel_sum) / self.frames
 
     def episodes(self) -> list[dict]:
         if not bool(self.ended[self.active].all()):
@@ -474,12 +519,17 @@ def _checkpoints_to_restore(out_dir: Path, resume: bool, init_from) -> tuple[dic
 
 
 def _restore(source: dict | None, signature: dict, agent: Agent, rb, state: TrainingState, *, resumed: bool,
-             carry_replay: bool, where) -> None:
-    """Load a checkpoint's agent (and replay buffer, and counters when resuming) after its signature check."""
+             carry_replay: bool, where, dual: TravelDual | None = None) -> None:
+    """Load a checkpoint's agent (and replay buffer, and counters when resuming) after its signature check.
+
+    A travel budget's multiplier comes with the agent, on a warm start too (``training.dual``).
+    """
     if source is None:
         return
     check_signature({**SIGNATURE_DEFAULTS, **source["signature"]}, signature, where)
     agent.load_state_dict(source)
+    if dual is not None:
+        dual.load_state_dict(source.get("travel_dual"))
     if resumed or carry_replay:
         load_replay(rb, source["replay"])
     if resumed:
@@ -501,9 +551,11 @@ def _closing(collector: Collector, logger, bar):
 
 def _checkpoint(path: Path, stage: StageSpec, agent: Agent, rb, env, state: TrainingState,
                 signature: dict, config_dict: dict | None, keep: KeptAgent, *, agent_state: dict | None = None,
-                rng: dict | None = None) -> None:
-    """``agent_state`` and ``rng``: given by stacked agents (``training.agents``), else read here."""
+                rng: dict | None = None, dual: TravelDual | None = None) -> None:
+    """``agent_state`` and ``rng``: given by stacked agents (``training.agents``), else read here;
+    ``dual``: the travel budget's multiplier (``training.dual``), saved only with a budget."""
     save_checkpoint(path, {
+        **({"travel_dual": dual.state_dict()} if dual is not None else {}),
         **(agent_state if agent_state is not None else agent.state_dict()), "replay": dump_replay(rb),
         "kept": keep.state_dict(),
         "rng": rng if rng is not None else {"torch": torch.get_rng_state(), "env": env.base_env.rng.get_state()},
