@@ -89,6 +89,47 @@ def test_agents_with_wear_weights_are_their_separate_runs(app_cfg, tmp_path):
     assert plain[0]["return"] != rows(tmp_path / "unworn" / "metrics.csv")[0]["return"]  # the wear was charged
 
 
+def test_agents_under_a_travel_budget_are_their_separate_runs(app_cfg, tmp_path):
+    """Each agent's multiplier steps from its own envs' travel only (training.dual): its rows, the
+    budget's columns included, and its checkpoint (the multiplier too) are its separate run's."""
+    budget = ["reward.travel_budget=0.3", "reward.travel_dual_lr=0.05", "reward.travel_weight=0.01"]
+    run_training(app_cfg("train", [*TINY, *budget, "train.agents=2"]), tmp_path / "batched")
+    for seed in (0, 1):
+        run_training(app_cfg("train", [*TINY, *budget, f"seed={seed}"]), tmp_path / f"single{seed}")
+        assert_same_run(tmp_path / "batched" / f"{seed}_seed:{seed}", tmp_path / f"single{seed}")
+    weights = [{r["travel_weight"] for r in rows(tmp_path / f"single{seed}" / "metrics.csv")} for seed in (0, 1)]
+    assert len(weights[0]) == 2 and weights[0] != weights[1]  # two rounds, two prices; each agent its own
+
+
+@pytest.mark.parametrize(("axis", "value", "base"), [
+    ("reward.travel_budget", "1.5", ["reward.travel_dual_lr=0.05", "reward.travel_weight=0.01"]),
+    ("reward.travel_weight", "0.05", []),  # no budget: a fixed price per agent, agent 0's 0 is no wear at all
+])
+def test_a_budget_or_weight_axis_value_is_the_separate_run_at_that_value(axis, value, base, app_cfg, tmp_path):
+    low = "0.2" if axis == "reward.travel_budget" else "0"
+    run_training(app_cfg("train", [*TINY, *base, f"++train.axes={{{axis}:[{low},{value}]}}"]), tmp_path / "batched")
+    for i, v in enumerate((low, value)):
+        run_training(app_cfg("train", [*TINY, *base, f"{axis}={v}"]), tmp_path / f"single{i}")
+        assert_same_run(tmp_path / "batched" / f"{i}_{axis}:{float(v)!r}+seed:0", tmp_path / f"single{i}")
+    a, b = (rows(tmp_path / f"single{i}" / "metrics.csv") for i in (0, 1))
+    assert a[-1]["return"] != b[-1]["return"]  # the value entered the computation
+
+
+def test_a_killed_run_of_agents_under_a_budget_resumes_to_the_uninterrupted_result(app_cfg, tmp_path):
+    over = [*TINY, "reward.travel_budget=0.3", "reward.travel_dual_lr=0.05", "train.agents=2"]
+    run_training(app_cfg("train", over), tmp_path / "whole")
+
+    def kill(counters):
+        if all(c["episodes"] == 5 for c in counters):
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    for d in ("0_seed:0", "1_seed:1"):
+        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
+
+
 #: The env-side switches (issue 15's observation kinds and action maps, issue 14's readings): each
 #: lives in the env, in each agent's own modules or in every agent's shapes alike, so agent 1 of a
 #: stack must be its separate run, bit for bit. One switch per case; the reading options carry
@@ -284,6 +325,7 @@ def test_agents_in_a_curriculum_promote_on_their_own(app_cfg, tmp_path):
     ("train.agents=0", "train.agents"),
     ("train.agents_matmul=fast", "train.agents_matmul"),
     ("agent.warmup_frames=100", "agent.warmup_frames"),
+    ("++train.axes={reward.travel_dual_lr:[0.001,0.01]}", "reward.travel_dual_lr"),  # no budget: no multiplier
 ])
 def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, key, app_cfg, tmp_path):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
