@@ -220,10 +220,11 @@ class RewardConfig:
     # travel per step - budget)), eta = travel_dual_lr (weight per %/step of excess).
     travel_budget: float | None = None
     # 1e-3: the fixed weights that moved the screen's agents lie at 0.01-0.03 (README "Studies"), and an
-    # agent of obs=history spends about 0.8 %/step against budgets of 0.1-0.4 %/step, so an excess of
-    # 0.5 %/step raises lambda by 5e-4 a round: from 0 to the best fixed weight, 0.01, in about 20
-    # rounds (1,000 episodes at env.num_envs=50), a tenth of a curriculum at budget_scale=1, slower than
-    # the critic follows the reward it prices (a faster dual step makes lambda overshoot and oscillate).
+    # agent of obs=history spends about 0.8 %/step against budgets of 0.14-0.54 %/step (the calibration),
+    # so an excess of 0.5 %/step raises lambda by 5e-4 a round: from 0 to the best fixed weight, 0.01,
+    # in about 20 rounds (1,000 episodes at env.num_envs=50, an eighth of a curriculum at budget_scale=1):
+    # slow beside the critic, which must learn the price it sees before the price moves on (a faster
+    # dual step makes lambda overshoot and oscillate, the known failure of plain Lagrangian RL).
     travel_dual_lr: float = 1e-3
 
 
