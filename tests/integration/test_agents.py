@@ -382,6 +382,16 @@ def test_agents_train_on_cuda(algo, app_cfg, tmp_path):
     assert all(len(rows(tmp_path / d / "metrics.csv")) == 10 for d in ("0_seed:0", "1_seed:1"))
 
 
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_agents_under_a_travel_budget_train_on_cuda(app_cfg, tmp_path):
+    """The per-env travel price and each agent's multiplier live on the env's device."""
+    over = [*TINY, "train.agents=2", "env.device=cuda", "sim.device=cuda", "reward.travel_budget=0.3",
+            "reward.travel_dual_lr=0.05", "++train.axes={reward.travel_weight:[0,0.01]}"]
+    run_training(app_cfg("train", over), tmp_path)
+    for d in ("0_reward.travel_weight:0.0+seed:0", "1_reward.travel_weight:0.01+seed:0"):
+        assert len({r["travel_weight"] for r in rows(tmp_path / d / "metrics.csv")}) == 2
+
+
 def test_the_single_run_entry_refuses_a_plan_of_several_agents(app_cfg, tmp_path):
     with pytest.raises(ValueError, match="run_agents"):
         run_one(app_cfg("train", [*TINY, "train.agents=2"]), tmp_path / "run")

@@ -81,9 +81,9 @@ from valve_torchrl.training.curriculum import (
     stage_dir_of,
     stage_summary,
 )
+from valve_torchrl.training.dual import make_travel_dual
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.plan import AGENTS_FILE, TrainPlan
-from valve_torchrl.training.dual import make_travel_dual
 from valve_torchrl.training.replay import make_replay_buffer, prioritized
 from valve_torchrl.training.resume import (
     announce_fresh_start,
