@@ -23,7 +23,8 @@ Decisions (README "Studies"):
   every checkpoint (``travel_dual``), restored on resume (bit for bit: a Python float), and a stage
   warm-started from another's checkpoint (the next curriculum stage, or ``init_from``) starts from
   that checkpoint's ``lambda`` when it holds one, else from ``lambda_0``. A harder grade thus starts
-  at the price the agent had learned to meet its budget at, not at ``lambda_0`` again.
+  at the price the agent had learned to meet its budget at, not at ``lambda_0`` again. A stage
+  without a budget ignores a checkpoint's multiplier: its price is its own ``reward.travel_weight``.
 - The rule is plain dual (sub)gradient ascent with projection on ``lambda >= 0``, no PID-Lagrangian
   damping or rate clipping: one well-understood step size, ``eta``.
 """
