@@ -3,7 +3,8 @@
 References: today's run without a budget (a budget that never binds keeps the multiplier at 0, so
 its run must be today's bit for bit but for the budget's own columns and checkpoint entry); the
 dual rule applied in the test to the travel each round logged; an uninterrupted run (a resumed one
-must equal it). The stacked agents' equivalence is in ``test_agents.py``, the unit rules in ``tests/unit/test_travel_budget.py``.
+must equal it). The stacked agents' equivalence is in ``test_agents.py``, the unit rules in
+``tests/unit/test_travel_budget.py``.
 """
 
 from __future__ import annotations
