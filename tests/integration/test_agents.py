@@ -103,7 +103,9 @@ def test_agents_under_a_travel_budget_are_their_separate_runs(app_cfg, tmp_path)
 
 @pytest.mark.parametrize(("axis", "value", "base"), [
     ("reward.travel_budget", "1.5", ["reward.travel_dual_lr=0.05", "reward.travel_weight=0.01"]),
-    ("reward.travel_weight", "0.05", []),  # no budget: a fixed price per agent, agent 0's 0 is no wear at all
+    # no budget: a fixed price per agent, agent 0's 0 is no wear at all (slow: the per-env price is
+    # also tested in tests/unit/test_travel_budget.py, a shared one in the wear-weights test above)
+    pytest.param("reward.travel_weight", "0.05", [], marks=pytest.mark.slow),
 ])
 def test_a_budget_or_weight_axis_value_is_the_separate_run_at_that_value(axis, value, base, app_cfg, tmp_path):
     low = "0.2" if axis == "reward.travel_budget" else "0"
@@ -115,6 +117,7 @@ def test_a_budget_or_weight_axis_value_is_the_separate_run_at_that_value(axis, v
     assert a[-1]["return"] != b[-1]["return"]  # the value entered the computation
 
 
+@pytest.mark.slow  # the multiplier's checkpoint: test_train_travel_budget.py; a stack's resume: the test below
 def test_a_killed_run_of_agents_under_a_budget_resumes_to_the_uninterrupted_result(app_cfg, tmp_path):
     over = [*TINY, "reward.travel_budget=0.3", "reward.travel_dual_lr=0.05", "train.agents=2"]
     run_training(app_cfg("train", over), tmp_path / "whole")

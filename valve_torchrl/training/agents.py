@@ -19,6 +19,8 @@ recipe for N agents:
   after each batch; in a block of updates an agent with none left is masked (no step at all);
   TD3's delayed actor phase runs on each agent's own update count (from its ``updates``, so a
   resumed agent keeps its rhythm), and each loss is averaged over the updates that computed it;
+- **per-agent travel budget** (``reward.travel_budget``, ``training.dual``): each agent's multiplier
+  steps from its own envs' travel and prices only its own envs (``ValveEnv.set_travel_weight``);
 - **per-agent promotion and stop**: an agent whose stage ends (its budget, or its promotion
   rule) sits out the rest of the stage; the stack moves to the next stage when every agent has
   finished this one. A resumed agent whose checkpoint is a round ahead of the others (a kill
