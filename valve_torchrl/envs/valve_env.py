@@ -211,7 +211,7 @@ class ValveEnv(EnvBase):
         self._make_spec()
         self._set_seed(seed)
 
-    def set_travel_weight(self, weight) -> None:
+    def set_travel_weight(self, weight, envs: slice | None = None) -> None:
         """Price the valve travel at ``weight`` per % of travel from the next step on.
 
         The travel budget's multiplier (``training.dual``), and each agent's own weight in a stack of
@@ -219,10 +219,14 @@ class ValveEnv(EnvBase):
 
         Parameters
         ----------
-        weight : float or sequence of B floats or tensor of shape ``(B,)``
-            Reward per % of valve travel, ``>= 0`` and finite; per env if ``(B,)``. Held in float64,
-            as the config's weights are: pass Python floats or float64 (a float32 ``0.05`` is
-            another number, ``0.05000000075``).
+        weight : float or sequence of floats or tensor
+            Reward per % of valve travel, ``>= 0`` and finite: one for every env priced, or one per
+            env priced (``(B,)``, or the length of ``envs``). Held in float64, as the config's
+            weights are: pass Python floats or float64 (a float32 ``0.05`` is another number,
+            ``0.05000000075``).
+        envs : slice, optional
+            The envs to price (one agent's slice of a stack, ``training.agents``); the others keep
+            their price. All envs if None.
 
         Raises
         ------
@@ -235,13 +239,15 @@ class ValveEnv(EnvBase):
             raise RuntimeError("set_travel_weight: this env counts no wear (every reward.*_weight is 0 and "
                                "reward.travel_budget is null); build it with a weight or a budget")
         B = self.batch_size[0]
+        envs = slice(None) if envs is None else envs
+        n = len(range(B)[envs])
         w = torch.as_tensor(weight, dtype=torch.float64).to(self.device).reshape(-1)
-        if w.numel() not in (1, B):
-            raise ValueError(f"set_travel_weight: one weight or one per env (B = {B}), got {w.numel()}")
+        if w.numel() not in (1, n):
+            raise ValueError(f"set_travel_weight: one weight or one per env priced ({n} of B = {B}), got {w.numel()}")
         if not bool(torch.isfinite(w).all()) or bool((w < 0).any()):
             raise ValueError(f"set_travel_weight: weights must be >= 0 and finite, got {w.tolist()}")
         row = self._wear_row.expand(B, 3).clone()  # the reversal and |du| prices stay the config's
-        row[:, 0] = w
+        row[envs, 0] = w
         self._wear_row = row
 
     @property

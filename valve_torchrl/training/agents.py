@@ -377,12 +377,9 @@ def train_agents_stage(
     last_ckpt = [s.episodes for s in states]
     trackers = [_RoundTracker(E, float(f["loc"][1]), float(f["scale"][1]), travel=dual is not None)
                 for f, dual in zip(faces, duals, strict=True)]
-    if any(dual is not None for dual in duals):  # each budget's multiplier prices its agent's first round
-        weights = env.base_env.travel_weight.clone()
-        for i, dual in enumerate(duals):
-            if dual is not None:
-                weights[i * E:(i + 1) * E] = dual.weight
-        env.base_env.set_travel_weight(weights)
+    for i, dual in enumerate(duals):  # each budget's multiplier prices its agent's first round
+        if dual is not None:
+            env.base_env.set_travel_weight(dual.weight, envs=slice(i * E, (i + 1) * E))
     try:
         batches = iter(collector)
         while not all(s.done for s in states):

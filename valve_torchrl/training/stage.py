@@ -360,12 +360,7 @@ def _dual_step(dual: TravelDual | None, tracker: _RoundTracker, env, agent_envs:
         return {}
     logged = {"travel_weight": dual.weight, "travel_per_step": tracker.travel_per_step()}
     dual.update(logged["travel_per_step"])
-    if agent_envs is None:
-        env.set_travel_weight(dual.weight)
-    else:  # one agent's slice of a stack's env (training.agents)
-        weights = env.travel_weight.clone()
-        weights[agent_envs] = dual.weight
-        env.set_travel_weight(weights)
+    env.set_travel_weight(dual.weight, envs=agent_envs)  # agent_envs: one agent's slice of a stack's env
     return logged
 
 
