@@ -5,7 +5,6 @@ or at that axis value): its ``metrics.csv`` rows (but the wall clock) and every 
 checkpoints must come out of the batched run unchanged.
 """
 
-import csv
 import json
 import subprocess
 import sys
@@ -14,6 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
+from run_compare import flat, rows
 
 from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.config import ConfigError
@@ -36,21 +36,6 @@ class Interrupt(Exception):
     pass
 
 
-def rows(path):
-    with Path(path).open(newline="") as fh:
-        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
-
-
-def flat(obj, prefix=""):
-    """Every leaf of a checkpoint, by path (but the wall clock and the run's composed config)."""
-    if isinstance(obj, dict):
-        return {k: v for key, value in obj.items() if key not in ("config", "wall_s")
-                for k, v in flat(value, f"{prefix}/{key}").items()}
-    if isinstance(obj, list | tuple):
-        return {k: v for j, value in enumerate(obj) for k, v in flat(value, f"{prefix}/{j}").items()}
-    return {prefix: obj}
-
-
 def assert_same_run(batched: Path, separate: Path):
     assert rows(batched / "metrics.csv") == rows(separate / "metrics.csv")
     a, b = flat(load_checkpoint(batched / "checkpoint.pt")), flat(load_checkpoint(separate / "checkpoint.pt"))
@@ -60,6 +45,21 @@ def assert_same_run(batched: Path, separate: Path):
             assert value.shape == b[key].shape and torch.equal(value, b[key]), key
         else:
             assert value == b[key], key
+
+
+def assert_kill_and_resume_is_uninterrupted(app_cfg, tmp_path, over):
+    """Kill a run of 2 agents once both reach 5 episodes, resume it: each agent equals the uninterrupted run."""
+    run_training(app_cfg("train", over), tmp_path / "whole")
+
+    def kill(counters):
+        if all(c["episodes"] == 5 for c in counters):
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    for d in ("0_seed:0", "1_seed:1"):
+        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
 
 
 def test_four_agents_are_their_four_separate_runs(app_cfg, tmp_path):
@@ -119,18 +119,8 @@ def test_a_budget_or_weight_axis_value_is_the_separate_run_at_that_value(axis, v
 
 @pytest.mark.slow  # the multiplier's checkpoint: test_train_travel_budget.py; a stack's resume: the test below
 def test_a_killed_run_of_agents_under_a_budget_resumes_to_the_uninterrupted_result(app_cfg, tmp_path):
-    over = [*TINY, "reward.travel_budget=0.3", "reward.travel_dual_lr=0.05", "train.agents=2"]
-    run_training(app_cfg("train", over), tmp_path / "whole")
-
-    def kill(counters):
-        if all(c["episodes"] == 5 for c in counters):
-            raise Interrupt
-
-    with pytest.raises(Interrupt):
-        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
-    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
-    for d in ("0_seed:0", "1_seed:1"):
-        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
+    assert_kill_and_resume_is_uninterrupted(
+        app_cfg, tmp_path, [*TINY, "reward.travel_budget=0.3", "reward.travel_dual_lr=0.05", "train.agents=2"])
 
 
 #: The env-side switches (issue 15's observation kinds and action maps, issue 14's readings): each
@@ -259,18 +249,7 @@ def test_compiled_td3_agents_are_their_compiled_separate_runs(app_cfg, tmp_path)
 
 def test_a_killed_td3_run_resumes_every_agent_to_the_uninterrupted_result(app_cfg, tmp_path):
     """The actor delay keeps each agent's rhythm across a resume (its update count, checkpointed)."""
-    over = [*TINY, "algo=td3", "algo.policy_delay=3", "train.agents=2"]
-    run_training(app_cfg("train", over), tmp_path / "whole")
-
-    def kill(counters):
-        if all(c["episodes"] == 5 for c in counters):
-            raise Interrupt
-
-    with pytest.raises(Interrupt):
-        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
-    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
-    for d in ("0_seed:0", "1_seed:1"):
-        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
+    assert_kill_and_resume_is_uninterrupted(app_cfg, tmp_path, [*TINY, "algo=td3", "algo.policy_delay=3", "train.agents=2"])
 
 
 def test_an_axis_value_is_the_separate_run_at_that_value(app_cfg, tmp_path):

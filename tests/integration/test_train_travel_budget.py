@@ -9,11 +9,11 @@ must equal it). The stacked agents' equivalence is in ``test_agents.py``, the un
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import pytest
 import torch
+from run_compare import flat, rows
 
 from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.training.curriculum import run_training
@@ -28,11 +28,6 @@ class Interrupt(Exception):
     pass
 
 
-def rows(path: Path) -> list[dict]:
-    with Path(path).open(newline="") as fh:
-        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
-
-
 def rounds(path: Path) -> list[tuple[float, float]]:
     """``(travel_weight, travel_per_step)`` of each round, in order (every row of a round shares them)."""
     seen: list[tuple[float, float]] = []
@@ -41,16 +36,6 @@ def rounds(path: Path) -> list[tuple[float, float]]:
         if not seen or seen[-1] != pair:
             seen.append(pair)
     return seen
-
-
-def flat(obj, prefix=""):
-    """Every leaf of a checkpoint, by path (but the wall clock and the run's composed config)."""
-    if isinstance(obj, dict):
-        return {k: v for key, value in obj.items() if key not in ("config", "wall_s")
-                for k, v in flat(value, f"{prefix}/{key}").items()}
-    if isinstance(obj, list | tuple):
-        return {k: v for j, value in enumerate(obj) for k, v in flat(value, f"{prefix}/{j}").items()}
-    return {prefix: obj}
 
 
 def same_checkpoints(a: Path, b: Path, *, skip: tuple[str, ...] = ()) -> None:
