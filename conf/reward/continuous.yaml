@@ -12,6 +12,7 @@ penalty: -100.0
 max_flow: 200.0     # reading: the paper's Max_Flow is not given
 scale: 1.0          # RewardScaling transform; e.g. reward.scale=0.1
 clip: null          # RewardClipping transform instead, e.g. reward.clip=[0,1]
+deadband: 0.0       # flow units: the reward reads max(|e| - deadband, 0) (0: off)
 travel_weight: 0.0    # wear costs per agent step (0: off): reward -= weight x the step's valve travel %,
 reversal_weight: 0.0  # x its valve reversals, and x |u_t - u_{t-1}| % (counted as plant/metrics.py does)
 command_weight: 0.0

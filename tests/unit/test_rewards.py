@@ -96,6 +96,41 @@ def test_non_default_parameters():
     torch.testing.assert_close(r, torch.tensor([-0.5], dtype=torch.float64), rtol=1e-12, atol=0)
 
 
+# The dead band d = 1 (reward.deadband): every family reads max(|e| - 1, 0). hybrid: 10 for |e| <= 1,
+# then 1/(|e| - 1 + 0.1): 2 at |e| = 1.4, 0.5 at 2.9; discrete: 10 for |e| < 2; continuous: -(|e| - 1)/10.
+DEADBAND = {
+    "hybrid": [(0.0, 10.0), (0.7, 10.0), (-1.0, 10.0), (1.4, 2.0), (-1.4, 2.0), (2.9, 0.5), (81.0, 1 / 80.1)],
+    "discrete": [(0.0, 10.0), (1.5, 10.0), (-1.999, 10.0), (2.0, -1.0), (-2.5, -1.0)],
+    "continuous": [(0.0, 0.0), (-0.9, 0.0), (3.5, -0.25), (-3.5, -0.25)],
+}
+
+
+@pytest.mark.parametrize("kind", sorted(DEADBAND))
+def test_deadband_by_hand(kind):
+    es, expected = zip(*DEADBAND[kind], strict=True)
+    r, out = run(RewardConfig(kind=kind, deadband=1.0), [Y_IN] * len(es), list(es))
+    torch.testing.assert_close(r, torch.tensor(expected, dtype=torch.float64), rtol=1e-12, atol=1e-12)
+    assert not bool(out.any())
+    # Out of range the penalty stands, whatever the band
+    r, out = run(RewardConfig(kind=kind, deadband=1.0), [250.0, -1.0], [0.0, 0.5])
+    assert r.tolist() == [-100.0, -100.0] and out.tolist() == [True, True]
+
+
+def test_deadband_zero_is_todays_reward_bit_for_bit():
+    e = torch.linspace(-30, 30, 2001, dtype=torch.float64)
+    y = torch.full_like(e, Y_IN)
+    for kind in ("discrete", "hybrid", "continuous", "hybrid_max"):
+        r0, _ = reward(RewardConfig(kind=kind), y, e)
+        expected = {"discrete": torch.where(e.abs() < 1.0, 10.0, -1.0).double(), "hybrid": 1.0 / (e.abs() + 0.1),
+                    "continuous": -e.abs() / 10.0, "hybrid_max": 1.0 / e.abs().clamp(min=0.1)}[kind]
+        assert torch.equal(r0, expected)
+
+
+def test_negative_deadband_is_refused_naming_the_key():
+    with pytest.raises(vconfig.ConfigError, match=r"reward\.deadband"):
+        vconfig.validate_reward(RewardConfig(deadband=-0.5))
+
+
 def test_reward_keeps_shape_and_dtype():
     y = torch.full((4, 3), 50.0, dtype=torch.float32)
     e = torch.zeros(4, 3, dtype=torch.float32)
@@ -139,6 +174,22 @@ def test_env_reward_is_the_family_of_the_observed_error(kind):
         torch.testing.assert_close(nxt["observation"][:, 1].double(), e, rtol=1e-6, atol=1e-4)
         assert not bool(nxt["terminated"].any())
         td = nxt.exclude("reward", "done", "terminated", "truncated")
+
+
+def test_env_reward_reads_the_error_beyond_the_deadband():
+    B, N, d = 6, 40, 2.0
+    env = ValveEnv(batch_size=[B], reward_cfg=RewardConfig(kind="hybrid", deadband=d), seed=4)
+    g = torch.Generator().manual_seed(0)
+    td = env.reset()
+    inside = 0
+    for a in -0.9 + 1.8 * torch.rand(N, B, generator=g):
+        nxt = env.step(td.set("action", a[:, None]))["next"]
+        ae = env._last_e.abs()
+        inside += int((ae <= d).sum())
+        expected = torch.where(ae <= d, 10.0, 1.0 / (ae - d + 0.1)).double()
+        torch.testing.assert_close(nxt["reward"][:, 0].double(), expected, rtol=1e-6, atol=1e-6)
+        td = nxt.exclude("reward", "done", "terminated", "truncated")
+    assert inside > 0  # the band was visited (the episodes start with |e| up to 80)
 
 
 def test_env_flow_above_max_flow_is_penalised_and_terminates():

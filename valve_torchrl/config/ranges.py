@@ -186,7 +186,7 @@ RANGES: dict[type, dict[str, Range]] = {
                    "command_weight": WEAR,
                    "travel_budget": gt(0, why="% of valve travel per agent step; null: off"),
                    "travel_dual_lr": gt(0, why="the multiplier's step, weight per %/step of excess"),
-                   "scale": gt(0), "clip": FINITE},
+                   "deadband": ge(0, why="flow units; 0: off"), "scale": gt(0), "clip": FINITE},
     EnvConfig: {"num_envs": count(1), "episode_steps": count(1), "reference_base": FLOW, "reference_high": count(1),
                 "obs_loc": FINITE, "obs_scale": gt(0)},
     ActorConfig: {"hidden": count(1, "layer widths")},

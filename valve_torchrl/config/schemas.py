@@ -207,6 +207,11 @@ class RewardConfig:
     penalty_adds: bool = False  # the stop step's reward: penalty (SPEC) | in-range reward + penalty (the author's)
     scale: float = 1.0  # RewardScaling(scale=...) after the env
     clip: list[float] | None = None  # RewardClipping(low, high) instead, e.g. [0, 1]
+    # An error dead band (issue 15, README "Studies"), flow units: every family sees
+    # max(|e| - deadband, 0) instead of |e|, so the reward is flat (its maximum) while the flow is
+    # within the band and there is nothing to gain by moving a sticky valve there. 0: off (today's
+    # reward bit for bit).
+    deadband: float = 0.0
     # Wear costs, subtracted every agent step (0: off, today's reward bit for bit), counted as
     # plant.metrics counts them over the step's simulator steps: reward -= travel_weight x the
     # valve travel (%), reversal_weight x the valve reversals, command_weight x |u_t - u_{t-1}| (%).

@@ -48,6 +48,9 @@ REWARD_KINDS = tuple(REWARDS.names())  # kept for callers that read the tuple
 def reward(cfg: RewardConfig, y: torch.Tensor, e: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Reward and out-of-range flag for flow ``y`` and error ``e`` (same shape, flow units).
 
+    With ``cfg.deadband = d > 0`` every family reads ``max(|e| - d, 0)`` for ``|e|``: the hybrid
+    reward is 10 anywhere in ``|e| <= d``, the discrete one 10 for ``|e| < d + delta``.
+
     Returns
     -------
     r : torch.Tensor
@@ -60,7 +63,10 @@ def reward(cfg: RewardConfig, y: torch.Tensor, e: torch.Tensor) -> tuple[torch.T
         the episode terminates. SPEC: ``y <= 0`` or ``y > 200``; the author's Stop-simulation
         subsystem: ``y < 0`` or ``y > 120``.
     """
-    r = REWARDS.get(cfg.kind)(cfg, e.abs())
+    ae = e.abs()
+    if cfg.deadband:  # the error beyond the dead band (0 inside it); skipped at 0, today's reward bit for bit
+        ae = (ae - cfg.deadband).clamp(min=0.0)
+    r = REWARDS.get(cfg.kind)(cfg, ae)
     low = (y <= cfg.min_flow) if cfg.stop_at_min else (y < cfg.min_flow)
     out = low | (y > cfg.max_flow)
     return torch.where(out, r + cfg.penalty if cfg.penalty_adds else cfg.penalty, r), out
