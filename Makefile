@@ -196,7 +196,7 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 # valve model (study-frontier-X), and the aggregate, its tables and figures (study-report-X). Arms
 # are the jobs' overrides minus the seed. Every step skips what is already there: run it again to
 # continue a killed study. BUDGET is curriculum.budget_scale (1.0, the full budget, by default).
-STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo
+STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo wear_deadband_price
 STUDY_SWEEPS_reading := reading_author reading_ablation
 STUDY_ROOT ?= runs
 STUDY_DIR = $(STUDY_ROOT)/study-$*
