@@ -20,7 +20,8 @@ then go to ``results/agents_scaling_<algo>.json``.
 
 Targets (issue 17, 2 cores): at N = 8 at least 5x the N = 1 agent-updates/s; at N = 32 peak RSS
 <= 4 GB; 5 agents' full graded curriculum in <= 2x one agent's (run ``--scale 1 --agents 1 5``).
-Writes ``results/agents_scaling.json`` (``--scale`` other than 0.1: ``agents_scaling_scale<s>``).
+Writes ``results/agents_scaling.json`` (``--scale`` other than 0.1: ``agents_scaling_scale<s>``;
+``--matmul batched``: with ``_batched`` appended, so the two curricula's files sit side by side).
 """
 
 from __future__ import annotations
@@ -210,6 +211,8 @@ def main() -> dict:
     name = "agents_scaling" if args.scale == 0.1 else f"agents_scaling_scale{args.scale:g}"
     if args.algo != "ddpg":
         name = name.replace("agents_scaling", f"agents_scaling_{args.algo}")
+    if args.matmul != "per_agent":  # the curriculum's mode: a batched run must not overwrite the default's file
+        name += f"_{args.matmul}"
     print("wrote", write_results(name, results))
     return results
 
