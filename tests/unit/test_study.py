@@ -182,6 +182,27 @@ def test_one_arm_at_two_budgets_is_two_arms_named_by_their_budgets(tmp_path):
     assert len(arms) == 3 and all(re.fullmatch(r"wear_obs: obs=history \[[0-9a-f]{6}\]", a) for a in arms)
 
 
+def test_a_key_newer_than_a_job_at_its_default_is_no_difference(tmp_path):
+    """A job trained before ``reward.deadband`` existed (no such key in its config) and one trained
+    after it at the default (0.0) are one arm; a job at another value is another arm."""
+    write_job(tmp_path, "reading_ablation", 0, ["reading=author_schedule"], {"reading": "author_schedule"}, 0)
+    write_job(tmp_path, "reading_ablation_s12", 0, ["reading=author_schedule"],
+              {"reading": "author_schedule", "reward.deadband": 0.0}, 1)
+    write_job(tmp_path, "reading_ablation_s12", 1, ["reading=author_schedule"],
+              {"reading": "author_schedule", "reward.deadband": 1.0}, 2)
+    for d in (tmp_path / "train" / "reading_ablation_s12").iterdir():  # the second run's sweep was the same file
+        ov = [o.replace("sweep=reading_ablation_s12", "sweep=reading_ablation")
+              for o in yaml.safe_load((d / ".hydra" / "overrides.yaml").read_text())]
+        (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(ov))
+    runs = L.find_training_runs(tmp_path / "train", arm_by="overrides")
+    keys = {r.seed: r.key for r in runs}
+    assert keys[0] == keys[1] != keys[2]
+    by_arm = {}
+    for r in runs:
+        by_arm.setdefault(r.arm, []).append(r.seed)
+    assert sorted(by_arm.values()) == [[0, 1], [2]]
+
+
 def test_the_seeds_study_keeps_its_arms(tmp_path):
     """Without arm_by, arms stay training.json's curriculum (the seeds study's graded/direct)."""
     d = write_job(tmp_path, "s", 0, ["curriculum=direct"], {}, 3)

@@ -35,6 +35,8 @@ evaluation and stability runs with it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -54,6 +56,7 @@ from valve_torchrl.analysis.findings import TRACES, trace_summary
 from valve_torchrl.analysis.front_comparison import EXPERIMENTS as FRONT_EXPERIMENTS
 from valve_torchrl.analysis.front_comparison import FrontierRun
 from valve_torchrl.analysis.sweep import SweepJob, job_metrics
+from valve_torchrl.config import TrainConfig
 from valve_torchrl.paper import EXPERIMENT_NAMES, EXPERIMENTS
 
 log = logging.getLogger(__name__)
@@ -212,13 +215,34 @@ def job_overrides(run_dir: str | Path) -> dict[str, str]:
     return out
 
 
+@functools.cache
+def _train_defaults() -> dict:
+    """The train schema's defaults, nested as a job's ``.hydra/config.yaml``."""
+    return json.loads(json.dumps(dataclasses.asdict(TrainConfig()), default=str))
+
+
+def _with_defaults(cfg: dict, defaults: Mapping) -> dict:
+    """`cfg` with every key of `defaults` it lacks added at its default, recursively (in place).
+
+    A key newer than a job (``reward.travel_budget``, ``reward.deadband``) is then no difference
+    at its default: a job trained before the key existed and one trained after it, with the same
+    settings, are one arm (as ``training.resume.check_resume`` lets the first resume as the second).
+    """
+    for key, value in defaults.items():
+        if key not in cfg:
+            cfg[key] = json.loads(json.dumps(value))
+        elif isinstance(value, Mapping) and isinstance(cfg[key], dict):
+            _with_defaults(cfg[key], value)
+    return cfg
+
+
 def job_arm(run_dir: str | Path) -> tuple[str, str]:
     """A study job's arm: ``(name, key)``.
 
     The name is the job's overrides minus :data:`RUN_KEYS` (the seed among them) and the budget,
     the sweep first (``"wear_combo: action=incremental"``: the sweep file's fixed keys are part
     of the arm); ``"default"`` when nothing is left. The key is the sha1 of the job's resolved
-    ``.hydra/config.yaml`` minus :data:`RUN_KEYS`, so that two jobs that compute the same thing
+    ``.hydra/config.yaml`` (keys newer than the job at their schema defaults) minus :data:`RUN_KEYS`, so that two jobs that compute the same thing
     are one arm however their command lines said it (a confirmation sweep's seeds join the screen's
     arm), and two that differ are two arms even when their overrides read alike.
 
@@ -231,7 +255,7 @@ def job_arm(run_dir: str | Path) -> tuple[str, str]:
     cfg_path = run_dir / ".hydra" / "config.yaml"
     if not cfg_path.is_file():
         raise FileNotFoundError(f"{cfg_path}: no such file (a study's arm is read from each job's .hydra/)")
-    cfg = yaml.safe_load(cfg_path.read_text()) or {}
+    cfg = _with_defaults(yaml.safe_load(cfg_path.read_text()) or {}, _train_defaults())
     for key in RUN_KEYS:
         head, _, leaf = key.rpartition(".")
         node = cfg.get(head) if head else cfg
