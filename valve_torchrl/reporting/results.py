@@ -242,9 +242,10 @@ def job_arm(run_dir: str | Path) -> tuple[str, str]:
     The name is the job's overrides minus :data:`RUN_KEYS` (the seed among them) and the budget,
     the sweep first (``"wear_combo: action=incremental"``: the sweep file's fixed keys are part
     of the arm); ``"default"`` when nothing is left. The key is the sha1 of the job's resolved
-    ``.hydra/config.yaml`` (keys newer than the job at their schema defaults) minus :data:`RUN_KEYS`, so that two jobs that compute the same thing
-    are one arm however their command lines said it (a confirmation sweep's seeds join the screen's
-    arm), and two that differ are two arms even when their overrides read alike.
+    ``.hydra/config.yaml`` (keys newer than the job at their schema defaults) minus
+    :data:`RUN_KEYS`, so that two jobs that compute the same thing are one arm however their
+    command lines said it (a confirmation sweep's seeds join the screen's arm), and two that
+    differ are two arms even when their overrides read alike.
 
     Raises
     ------
