@@ -10,11 +10,15 @@ an ``ignore`` pattern are not compared: a key and everything under it (``logger`
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import re
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["config_differences", "flatten", "ignored"]
+from valve_torchrl.config.schemas import TrainConfig
+
+__all__ = ["config_differences", "flatten", "ignored", "train_defaults"]
 
 _ABSENT = "<absent>"
 
@@ -32,6 +36,17 @@ def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
             out.update(flatten(v, f"{prefix[:-1]}[{i}]."))
         return out
     return {prefix[:-1]: node}
+
+
+@functools.cache
+def train_defaults() -> dict[str, Any]:
+    """The train schema's defaults, flattened (read-only: shared between callers).
+
+    By the project's rule a key added to the schema keeps the old behaviour at its default, so a
+    config written before the key existed reads as if it held the default (``config_differences``'s
+    ``defaults``, a study's arms).
+    """
+    return flatten(dataclasses.asdict(TrainConfig()))
 
 
 def _pattern(p: str) -> re.Pattern:

@@ -35,8 +35,6 @@ evaluation and stability runs with it.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
 import hashlib
 import json
 import logging
@@ -56,7 +54,7 @@ from valve_torchrl.analysis.findings import TRACES, trace_summary
 from valve_torchrl.analysis.front_comparison import EXPERIMENTS as FRONT_EXPERIMENTS
 from valve_torchrl.analysis.front_comparison import FrontierRun
 from valve_torchrl.analysis.sweep import SweepJob, job_metrics
-from valve_torchrl.config import TrainConfig
+from valve_torchrl.config.compare import flatten, ignored, train_defaults
 from valve_torchrl.paper import EXPERIMENT_NAMES, EXPERIMENTS
 
 log = logging.getLogger(__name__)
@@ -215,27 +213,6 @@ def job_overrides(run_dir: str | Path) -> dict[str, str]:
     return out
 
 
-@functools.cache
-def _train_defaults() -> dict:
-    """The train schema's defaults, nested as a job's ``.hydra/config.yaml``."""
-    return json.loads(json.dumps(dataclasses.asdict(TrainConfig()), default=str))
-
-
-def _with_defaults(cfg: dict, defaults: Mapping) -> dict:
-    """`cfg` with every key of `defaults` it lacks added at its default, recursively (in place).
-
-    A key newer than a job (``reward.travel_budget``, ``reward.deadband``) is then no difference
-    at its default: a job trained before the key existed and one trained after it, with the same
-    settings, are one arm (as ``training.resume.check_resume`` lets the first resume as the second).
-    """
-    for key, value in defaults.items():
-        if key not in cfg:
-            cfg[key] = json.loads(json.dumps(value))
-        elif isinstance(value, Mapping) and isinstance(cfg[key], dict):
-            _with_defaults(cfg[key], value)
-    return cfg
-
-
 def job_arm(run_dir: str | Path) -> tuple[str, str]:
     """A study job's arm: ``(name, key)``.
 
@@ -256,12 +233,9 @@ def job_arm(run_dir: str | Path) -> tuple[str, str]:
     cfg_path = run_dir / ".hydra" / "config.yaml"
     if not cfg_path.is_file():
         raise FileNotFoundError(f"{cfg_path}: no such file (a study's arm is read from each job's .hydra/)")
-    cfg = _with_defaults(yaml.safe_load(cfg_path.read_text()) or {}, _train_defaults())
-    for key in RUN_KEYS:
-        head, _, leaf = key.rpartition(".")
-        node = cfg.get(head) if head else cfg
-        if isinstance(node, dict):
-            node.pop(leaf, None)
+    # A key newer than the job reads at its default (train_defaults), as a resume reads it
+    stored = {**train_defaults(), **flatten(yaml.safe_load(cfg_path.read_text()) or {})}
+    cfg = {k: v for k, v in stored.items() if not ignored(k, RUN_KEYS)}
     key = hashlib.sha1(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()[:12]
     ov = {k: v for k, v in job_overrides(run_dir).items() if k not in RUN_KEYS and k not in _LABEL_SKIP}
     sweep = ov.pop("sweep", None)

@@ -26,14 +26,13 @@ optimiser state, learning rates included; :func:`apply_learning_rates` puts this
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from pathlib import Path
 
 import torch
 
-from valve_torchrl.config import ConfigError, TrainConfig
-from valve_torchrl.config.compare import config_differences, flatten
+from valve_torchrl.config import ConfigError
+from valve_torchrl.config.compare import config_differences, train_defaults
 from valve_torchrl.io import RunDirError, atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -75,7 +74,7 @@ def check_resume(checkpoint: dict, ckpt_path: Path, config: dict | None) -> None
     """
     stored = checkpoint.get("config") or {}
     if config is not None and stored:
-        diffs = config_differences(stored, config, ignore=RESUME_SAFE, defaults=_schema_defaults())
+        diffs = config_differences(stored, config, ignore=RESUME_SAFE, defaults=train_defaults())
         if diffs:
             raise ConfigError(
                 f"resume: {ckpt_path} was trained with another config, so resume=true refuses to continue it "
@@ -94,11 +93,6 @@ def check_resume(checkpoint: dict, ckpt_path: Path, config: dict | None) -> None
             f"resume: {metrics} {found}, but {ckpt_path} has trained {episodes} episodes; resuming would drop "
             "their history (the checkpoint keeps only their returns), so it is refused and nothing is written. "
             "Put metrics.csv back, or train into a new directory (init_from= warm-starts from this checkpoint)")
-
-
-def _schema_defaults() -> dict:
-    """The train schema's defaults, flattened: a key newer than a checkpoint is no difference at its default."""
-    return flatten(dataclasses.asdict(TrainConfig()))
 
 
 def _data_rows(path: Path) -> int:
