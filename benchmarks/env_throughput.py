@@ -24,7 +24,8 @@ with uniform random actions in [-1, 1] (the valve slips at most agent steps):
 - at B = 1024 only, ``env.step`` again for every other observation kind (``obs=prev_command``,
   ``valve_position``, ``history`` at its default k = 4) and action map (``action=incremental``,
   ``residual_pi``), the heaviest pair together (``history+residual_pi``), and with the wear
-  costs on (``wear``: all three weights set, so the engine records the step's trace), each against
+  costs on (``wear``: all three weights set; without input noise the env counts them from the
+  sample instant's command and position, ``ValveEnv._wear_costs``), each against
   the same kernel in the same interleaved repeats (issue 15: within 1.5x the kernel).
 
 Run: ``.venv/bin/python benchmarks/env_throughput.py`` (or ``make bench``); writes

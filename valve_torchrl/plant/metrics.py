@@ -85,7 +85,7 @@ class WearCounter:
             each ``(B,)``.
         """
         if u.shape[1] == 1:  # one step: the same counts by fewer operations
-            return self.step(u[:, 0], x[:, 0]).unbind(1)
+            return self.step(u[:, 0], x[:, 0])
         u, x = u.to(torch.float64), x.to(torch.float64)
         dx = torch.diff(x, dim=1, prepend=self.x_prev[:, None])
         travel = dx.abs().sum(1)
@@ -94,22 +94,24 @@ class WearCounter:
         self.xu_prev = torch.stack([x[:, -1], u[:, -1]], 1)
         return travel, reversals, tv
 
-    def step(self, u: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """One step's counts, stacked: ``(B, 3)`` float64 of ``|dx|`` (%), the reversal (0 or 1)
-        and ``|du|`` (%), for the step's command and valve position ``u``, ``x``, each ``(B,)``.
+    def step(self, u: torch.Tensor, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One step's counts for the step's command and valve position ``u``, ``x``, each ``(B,)``:
+        ``|dx|`` (%), the reversal (0 or 1) and ``|du|`` (%), each ``(B,)`` float64, as :meth:`update`.
 
         The training env's per-agent-step wear (``envs.ValveEnv``), in as few tensor operations as
         the counts allow (its ``env.step`` budget, issue 15): a reversal is a nonzero ``dx`` of the
         sign opposite to the last nonzero one (``sign * last_sign < 0``), as :meth:`update` counts.
+        The signs are -1, 0 or 1, so the last nonzero one is ``sign(2 sign + last_sign)``: ``sign``
+        where it is nonzero, else ``last_sign`` (one fused add and a sign, not a compare and a where).
         """
         xu = torch.stack([x, u], 1).to(torch.float64)  # a new tensor: the state aliases no caller's
         d = xu - self.xu_prev
         self.xu_prev = xu
         sign = torch.sign(d[:, 0])
         reversal = (sign * self.last_sign < 0).to(torch.float64)
-        self.last_sign = torch.where(sign != 0, sign, self.last_sign)
+        self.last_sign = torch.sign(torch.add(self.last_sign, sign, alpha=2.0))
         size = d.abs()
-        return torch.stack([size[:, 0], reversal, size[:, 1]], 1)
+        return size[:, 0], reversal, size[:, 1]
 
     def _reversals(self, sign: torch.Tensor) -> torch.Tensor:
         """Sign changes between consecutive nonzero entries, carrying the last sign across segments."""
