@@ -95,3 +95,13 @@ def test_a_bad_wear_weight_is_refused_naming_it_and_nothing_is_written(key, valu
     with pytest.raises(ConfigError, match=rf"^reward.{key} must be (a finite number )?>= 0 \(a wear cost, subtracted; 0: off\)"):
         run_training(app_cfg("train", over), tmp_path)
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("key", ["travel_weight", "reversal_weight", "command_weight"])
+def test_a_wear_weight_with_a_reward_clip_is_refused_naming_it_and_nothing_is_written(key, app_cfg, tmp_path):
+    """RewardClipping clips the reward after the wear cost: a clip would hide the price."""
+    over = ["grade=I_1", "train.episodes=2", "env.num_envs=2", "agent.compile=false", "train.progress=false",
+            "logger=none", "reward=hybrid_clip", f"reward.{key}=0.03"]
+    with pytest.raises(ConfigError, match=rf"^reward.{key} must be 0 with reward.clip set"):
+        run_training(app_cfg("train", over), tmp_path)
+    assert not any(tmp_path.iterdir())

@@ -117,6 +117,10 @@ def validate_reward(reward: RewardConfig) -> None:
     for key in ("travel_weight", "reversal_weight", "command_weight"):
         w = getattr(reward, key)
         require(w >= 0 and w < float("inf"), f"reward.{key}", ">= 0 and finite (a wear cost, subtracted)", w)
+        # RewardClipping acts on the reward after the wear cost is subtracted: a 0.03 price on a
+        # step's 20 % of travel (0.6) vanishes under a [0, 1] clip of a hybrid reward near 0
+        require(w == 0 or reward.clip is None, f"reward.{key}",
+                "0 with reward.clip set (the clip would cut the wear cost off the reward)", w)
     # A budget prices the travel with a multiplier that rises while the agent overspends; a reward
     # clip would cut the priced reward off at its bounds, so the multiplier could rise without
     # bound and without effect (training.dual)
