@@ -308,6 +308,7 @@ def test_agents_in_a_curriculum_promote_on_their_own(app_cfg, tmp_path):
     ("train.agents_matmul=fast", "train.agents_matmul"),
     ("agent.warmup_frames=100", "agent.warmup_frames"),
     ("++train.axes={reward.travel_dual_lr:[0.001,0.01]}", "reward.travel_dual_lr"),  # no budget: no multiplier
+    ("agent.sampler._target_=torchrl.data.PrioritizedSampler", "agent.sampler"),  # refused by its class, unbuilt
 ])
 def test_a_bad_request_is_refused_naming_the_key_and_nothing_written(override, key, app_cfg, tmp_path):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):

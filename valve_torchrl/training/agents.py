@@ -86,7 +86,7 @@ from valve_torchrl.training.curriculum import (
 from valve_torchrl.training.dual import make_travel_dual
 from valve_torchrl.training.loggers import MetricsWriter, close_logger, make_logger
 from valve_torchrl.training.plan import AGENTS_FILE, TrainPlan
-from valve_torchrl.training.replay import make_replay_buffer, prioritized
+from valve_torchrl.training.replay import make_replay_buffer, prioritized_sampler
 from valve_torchrl.training.resume import (
     announce_fresh_start,
     apply_learning_rates,
@@ -256,6 +256,9 @@ def check_stackable(plan: TrainPlan) -> None:
     if cfg.agent.warmup_frames:
         raise ConfigError(f"agent.warmup_frames must be 0 with several agents, got {cfg.agent.warmup_frames}: the "
                           "collector's random warm-up actions draw from one global stream, not one per agent")
+    if prioritized_sampler(cfg.agent.sampler):  # by its class: refused before anything is built or written
+        raise ConfigError("agent.sampler: a prioritized sampler is not supported with several agents yet "
+                          f"({cfg.agent.sampler['_target_']}); train separate runs")
     if "reward.scale" in cfg.train.axes and cfg.reward.clip is not None:
         raise ConfigError("train.axes: reward.scale has no effect under reward.clip (the clip replaces the scaling)")
     if "reward.travel_dual_lr" in cfg.train.axes and cfg.reward.travel_budget is None and \
@@ -337,8 +340,6 @@ def train_agents_stage(
     if all(finished):
         return [_already_finished(st, s, a, action_spec, d, kp, f)
                 for st, s, a, d, kp, f in zip(stages, states, agents, out_dirs, keeps, faces, strict=True)]
-    if any(prioritized(rb) for rb in rbs):
-        raise ConfigError("agent.sampler: a prioritized sampler is not supported with several agents yet")
     if device.type != "cpu":
         for agent in agents:
             for module in (agent.loss, agent.actor, agent.noise, *agent.networks.values()):

@@ -21,14 +21,15 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import torch
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 
 from valve_torchrl.checkpoint import CheckpointError
 
-__all__ = ["dump_replay", "load_replay", "make_replay_buffer", "prioritized", "replay_updates", "update_options"]
+__all__ = ["dump_replay", "load_replay", "make_replay_buffer", "prioritized", "prioritized_sampler", "replay_updates",
+           "update_options"]
 
 
 def make_replay_buffer(buffer_size: int, sampler: dict[str, Any]) -> TensorDictReplayBuffer:
@@ -42,7 +43,17 @@ def make_replay_buffer(buffer_size: int, sampler: dict[str, Any]) -> TensorDictR
 
 def prioritized(rb: TensorDictReplayBuffer) -> bool:
     """Whether the buffer's sampler takes priorities back (it overrides ``update_priority``)."""
-    return type(rb.sampler).update_priority is not Sampler.update_priority
+    return _takes_priorities(type(rb.sampler))
+
+
+def prioritized_sampler(sampler: dict[str, Any]) -> bool:
+    """Whether the ``agent.sampler`` config's class takes priorities back, without building it
+    (a prioritized sampler allocates its trees at construction)."""
+    return _takes_priorities(get_class(sampler["_target_"]))
+
+
+def _takes_priorities(cls: type) -> bool:
+    return cls.update_priority is not Sampler.update_priority
 
 
 def replay_updates(rb: TensorDictReplayBuffer, update: Callable[..., tuple], n_updates: int, batch_size: int,
