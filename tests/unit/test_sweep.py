@@ -67,6 +67,53 @@ def test_jobs_are_read_in_job_order_with_their_status(sweep_dir):
     assert S.swept_keys(jobs) == ["reward.scale"]  # seed and constant threads are not swept
 
 
+def _agents_job(root, num, overrides, agents, *, axes=(), error=None):
+    """A multirun job of ``train.agents=len(agents)`` as the train app leaves it: its own .hydra/,
+    agents.json, and each started agent's directory with its separate run's .hydra/ (then
+    training.json when it finished). ``agents``: per agent (seed, axis values, state), state one
+    of "done", "started", "absent"."""
+    d = make_job(root, num, overrides, error=error)
+    listing = {"n_agents": len(agents), "axes": {k: [] for k in axes},
+               "agents": [{"index": i, "dir": f"{i}_seed:{seed}", "seed": seed, **vals}
+                          for i, (seed, vals, _) in enumerate(agents)]}
+    (d / "agents.json").write_text(json.dumps(listing))
+    base = [o for o in overrides if not o.startswith(("seed=", "train.agents=", "++train.axes="))]
+    for i, (seed, vals, state) in enumerate(agents):
+        if state == "absent":
+            continue
+        own = [*base, f"seed={seed}", *(f"{k}={v}" for k, v in vals.items())]
+        agent = make_job(d, i, own, iae=100.0 + i if state == "done" else None, travel=5.0, ret=1.0)
+        agent.rename(d / f"{i}_seed:{seed}")
+    return d
+
+
+def test_a_job_of_several_agents_counts_as_its_agents(tmp_path):
+    """train.agents=3 jobs of a multirun: each agent is a job with its separate run's overrides,
+    in job order, whatever its state (finished, started, not started, failed)."""
+    make_job(tmp_path, 0, ["reward.scale=1", "seed=9"], iae=50.0, travel=1.0, ret=2.0)
+    _agents_job(tmp_path, 1, ["reward.scale=1", "seed=0", "train.agents=3"],
+                [(0, {}, "done"), (1, {}, "started"), (2, {}, "absent")])
+    _agents_job(tmp_path, 2, ["seed=4", "train.agents=2", "++train.axes={reward.scale:[0.1,10]}"],
+                [(4, {"reward.scale": 0.1}, "done"), (5, {"reward.scale": 10}, "absent")], axes=("reward.scale",))
+    _agents_job(tmp_path, 3, ["reward.scale=2", "seed=0", "train.agents=2"],
+                [(0, {}, "started"), (1, {}, "absent")], error="RuntimeError: boom")
+    jobs = find_jobs(tmp_path)
+    assert [(j.num, j.status) for j in jobs] == [
+        (0, "ok"), (1, "ok"), (1, "unfinished"), (1, "unfinished"), (2, "ok"), (2, "unfinished"),
+        (3, "failed"), (3, "failed")]
+    assert [j.overrides for j in jobs[1:6]] == [
+        {"reward.scale": "1", "seed": "0"}, {"reward.scale": "1", "seed": "1"},
+        {"reward.scale": "1", "seed": "2"},  # not started: the listing's seed
+        {"reward.scale": "0.1", "seed": "4"}, {"reward.scale": "10", "seed": "5"}]  # the axis value
+    assert jobs[1].metrics["validation_iae"] == 100.0 and jobs[-1].error == "RuntimeError: boom"
+    # The summary groups the agents by arm as it groups single jobs: reward.scale=1 over seeds 9, 0
+    rows = {r["value"]: r for r in S.summarize(jobs)["rows"]}
+    assert rows["reward.scale=1"]["seeds"] == ["9", "0"] and rows["reward.scale=1"]["unfinished"]
+    assert rows["reward.scale=1"]["validation_iae"]["median"] == 75.0  # (50 + 100) / 2
+    assert rows["reward.scale=0.1"]["validation_iae"]["median"] == 100.0
+    assert rows["reward.scale=2"]["validation_iae"]["n"] == 0 and len(rows["reward.scale=2"]["failed"]) == 2
+
+
 def test_summary_table_medians_and_failures(sweep_dir):
     summary = S.summarize(find_jobs(sweep_dir))
     rows = summary["rows"]

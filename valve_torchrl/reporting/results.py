@@ -35,6 +35,7 @@ evaluation and stability runs with it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import logging
@@ -56,6 +57,7 @@ from valve_torchrl.analysis.front_comparison import FrontierRun
 from valve_torchrl.analysis.sweep import SweepJob, job_metrics
 from valve_torchrl.config.compare import flatten, ignored, train_defaults
 from valve_torchrl.paper import EXPERIMENT_NAMES, EXPERIMENTS
+from valve_torchrl.training.plan import AGENTS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -552,27 +554,54 @@ def load_study(study_dir: str | Path, experiments: Sequence[str] = study_analysi
 def find_jobs(sweep_dir: str | Path) -> list[SweepJob]:
     """Every job directory directly under `sweep_dir` (those with ``.hydra/overrides.yaml``).
 
+    A job that trained several agents (``train.agents > 1``: ``agents.json`` in its directory)
+    counts as its agents, each a job of its own: each agent's directory holds its separate run's
+    ``.hydra/`` (its seed, its axis values) and its ``training.json``. An agent whose directory is
+    not there yet is unfinished, and every agent of a failed job has failed.
+
     Returns
     -------
     list of SweepJob
-        Sorted by job number. Overrides of ``hydra.*`` and ``hydra/...`` are dropped (how a job
+        In the order of the job numbers, a job's agents in the order of their index, each with
+        its job's number. Overrides of ``hydra.*`` and ``hydra/...`` are dropped (how a job
         ran, not what it computed).
     """
-    jobs = []
-    for ov_path in sorted(Path(sweep_dir).glob("*/.hydra/overrides.yaml")):
+    found = []
+    for ov_path in Path(sweep_dir).glob("*/.hydra/overrides.yaml"):
         run_dir = ov_path.parent.parent
-        overrides = job_overrides(run_dir)
-        hydra_yaml = yaml.safe_load((run_dir / ".hydra" / "hydra.yaml").read_text())
-        num = int(hydra_yaml["hydra"]["job"]["num"])
-        err_path, res_path = run_dir / "error.txt", run_dir / "training.json"
-        if res_path.is_file():
-            jobs.append(SweepJob(num, run_dir, overrides, "ok", metrics=job_metrics(json.loads(res_path.read_text()))))
-        elif err_path.is_file():
-            first = err_path.read_text().splitlines()[0] if err_path.stat().st_size else "unknown error"
-            jobs.append(SweepJob(num, run_dir, overrides, "failed", error=first))
-        else:
-            jobs.append(SweepJob(num, run_dir, overrides, "unfinished"))
-    return sorted(jobs, key=lambda j: j.num)
+        err_path = run_dir / "error.txt"
+        error = None
+        if err_path.is_file():
+            error = err_path.read_text().splitlines()[0] if err_path.stat().st_size else "unknown error"
+        listing = read_json(run_dir / AGENTS_FILE)
+        if listing is None:
+            found.append(((_job_num(run_dir), 0), _job(run_dir, error, {})))
+            continue
+        for k, agent in enumerate(listing["agents"]):
+            # An agent not started yet has no .hydra/: its separate run's overrides, from the listing
+            planned = {key: value for key, value in job_overrides(run_dir).items()
+                       if key not in ("train.agents", "train.axes")}
+            planned.update({"seed": str(agent["seed"]),
+                            **{key: str(agent[key]) for key in listing.get("axes", {}) if key in agent}})
+            found.append(((_job_num(run_dir), k), _job(run_dir / agent["dir"], error, planned)))
+    found.sort(key=lambda item: item[0])
+    return [dataclasses.replace(job, num=num) for (num, _), job in found]
+
+
+def _job_num(run_dir: Path) -> int:
+    return int(yaml.safe_load((run_dir / ".hydra" / "hydra.yaml").read_text())["hydra"]["job"]["num"])
+
+
+def _job(run_dir: Path, error: str | None, planned: dict[str, str]) -> SweepJob:
+    """One run of a job (the job's directory, or one of its agents'); ``planned``: its overrides
+    while it has no ``.hydra/`` (an agent not started yet)."""
+    overrides = job_overrides(run_dir) or planned
+    res_path = run_dir / "training.json"
+    if res_path.is_file():
+        return SweepJob(0, run_dir, overrides, "ok", metrics=job_metrics(json.loads(res_path.read_text())))
+    if error is not None:
+        return SweepJob(0, run_dir, overrides, "failed", error=error)
+    return SweepJob(0, run_dir, overrides, "unfinished")
 
 
 # ------------------------------------------------------------------------------- cli
