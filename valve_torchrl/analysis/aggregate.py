@@ -23,6 +23,7 @@ enters the all-experiments statistics only when it has every experiment.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -68,18 +69,29 @@ PID = "pid"
 RL = "ddpg"
 
 
+def _finite(v) -> bool:
+    return v is not None and math.isfinite(v)
+
+
 def _values(runs: Sequence[Mapping], experiment: str, metric: str) -> list[float]:
-    return [v for r in runs if (v := (r["metrics"].get(experiment) or {}).get(metric)) is not None]
+    """The runs' finite values of ``metric``: a diverged evaluation's NaN or inf is no score for
+    the few-seed statistics (``_nonfinite`` counts them for the table)."""
+    return [v for r in runs if _finite(v := (r["metrics"].get(experiment) or {}).get(metric))]
+
+
+def _nonfinite(runs: Sequence[Mapping], experiment: str, metric: str) -> int:
+    values = [(r["metrics"].get(experiment) or {}).get(metric) for r in runs]
+    return sum(v is not None and not math.isfinite(v) for v in values)
 
 
 def _score_matrix(runs: Sequence[Mapping], experiments: Sequence[str], metric: str,
                   scale: Mapping[str, float] | None = None) -> np.ndarray:
-    """``(n_runs, n_experiments)`` scores of the runs that have every experiment, each divided by
-    ``scale[experiment]`` if given."""
+    """``(n_runs, n_experiments)`` scores of the runs that have a finite one on every experiment,
+    each divided by ``scale[experiment]`` if given."""
     rows = []
     for r in runs:
         row = [(r["metrics"].get(e) or {}).get(metric) for e in experiments]
-        if all(v is not None for v in row):
+        if all(_finite(v) for v in row):
             rows.append([v / scale[e] if scale else v for v, e in zip(row, experiments, strict=True)])
     return np.asarray(rows, dtype=float).reshape(len(rows), len(experiments))
 
@@ -109,7 +121,9 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
     dict
         ``experiments``, ``metrics``; ``arms``: ``{arm: {"seeds", "experiments": {experiment:
         {"metrics": {metric: quartiles(...)}, "beats_pid": {"count", "n", "pid_iae"}, "iqm":
-        {metric: iqm_interval(...)}}}, "overall": {metric: iqm_interval(...)}}}`` (``overall``:
+        {metric: iqm_interval(...)}, "nonfinite": {metric: count}}}, "overall": {metric:
+        iqm_interval(...)}}}`` (a NaN or infinite value, a diverged evaluation, is counted in
+        ``nonfinite`` and left out of every statistic; ``overall``:
         the IQM of the PID-normalised cost over all experiments, empty without the PID);
         ``pid``: the PID's metrics; ``differences``: per pair of :data:`ARM_PAIRS` present and
         experiment, :func:`bootstrap_median_difference` of the IAE plus ``a``, ``b``,
@@ -134,11 +148,13 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
             rows = [r["metrics"].get(expt) or {} for r in runs]
             iaes = _values(runs, expt, "iae")
             pid_iae = (pid.get(expt) or {}).get("iae")
-            exps[expt] = {
-                "metrics": {k: quartiles([m.get(k) for m in rows]) for k in AGG_METRICS},
+            exps[expt] = {  # NaN or inf (a diverged evaluation) counted in "nonfinite", not summarised
+                "metrics": {k: quartiles([v for m in rows if (v := m.get(k)) is None or math.isfinite(v)])
+                            for k in AGG_METRICS},
                 "beats_pid": {"count": None if pid_iae is None else int(sum(v < pid_iae for v in iaes)),
                               "n": len(iaes), "pid_iae": pid_iae},
                 "iqm": {k: iqm_interval(_values(runs, expt, k), reps=reps) for k in FEW_SEED_METRICS},
+                "nonfinite": {k: _nonfinite(runs, expt, k) for k in AGG_METRICS},
             }
         overall = {}
         for k in FEW_SEED_METRICS:

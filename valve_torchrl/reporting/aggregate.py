@@ -62,6 +62,10 @@ def _experiment_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None =
         p = agg["pid"].get(expt) or {}
         rows.append(["pid (reference)", "-", *(fmt_number(p.get(k)) if p else "not run" for k in agg["metrics"]), "-"])
         lines += markdown_table(["arm", "seeds", *(_label(k) for k in agg["metrics"]), "beats PID"], rows)
+        bad = [f"{arm}: {n} {_label(k)}" for arm, a in agg["arms"].items()
+               for k, n in (a["experiments"][expt].get("nonfinite") or {}).items() if n]
+        if bad:
+            lines += [f"Not finite (a diverged evaluation; left out of the statistics): {', '.join(bad)}.", ""]
     return lines
 
 
