@@ -354,6 +354,23 @@ def test_policy_file_declares_its_input_and_action(tmp_path):
                                    rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize(("obs", "action"), [("history", "absolute"), ("prev_command", "absolute"),
+                                             ("paper", "incremental")])
+def test_another_sample_time_is_refused_for_a_policy_with_memory(obs, action, tmp_path):
+    """A history's spacing and an increment are per agent step: controller.dt must be the file's."""
+    io = io_of(obs, 2 if obs == "history" else None, action, 8.0 if action == "incremental" else None, None)
+    m = load_policy(_export(tmp_path / "policy.pt", io)[0])
+    with pytest.raises(ValueError, match=r"^controller.dt = 2 s: the policy .* agent_dt = 1 s"):
+        PolicyController(m, dt=2.0)
+    assert PolicyController(m, dt=1.0).dt == 1.0 and PolicyController(m).dt == 1.0
+
+
+def test_a_static_policy_runs_at_another_sample_time(tmp_path):
+    """(y, e, int e) -> u has no memory: another controller.dt is a legitimate experiment."""
+    m = load_policy(_export(tmp_path / "policy.pt", PolicyIO())[0])
+    assert PolicyController(m, dt=2.0).dt == 2.0
+
+
 def test_a_paper_policy_file_keeps_spec_s_contract(tmp_path):
     """obs=paper, action=absolute: (..., 3) (y, e, int e) -> (..., 1) valve %, u = 50 (a + 1)."""
     path, actor, loc, scale = _export(tmp_path / "policy.pt", PolicyIO())

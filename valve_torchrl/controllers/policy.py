@@ -216,6 +216,12 @@ class PolicyController(Controller):
         self._device = None
         self.io = declared_io(module)
         self.observer, self.action_map = self.io.observer(), self.io.action_map()
+        if stored is not None and self.dt != float(stored) and (self.observer.has_memory or self.action_map.has_memory):
+            # Its memory is per agent step (the past samples' spacing, an increment of % a step):
+            # another sample time would feed it another observation and another action than trained
+            raise ValueError(f"controller.dt = {self.dt:g} s: the policy (obs={self.io.obs_kind}, "
+                             f"action={self.io.action_kind}) was trained at agent_dt = {float(stored):g} s and "
+                             "remembers per step; leave controller.dt unset, or set it to the policy's agent_dt")
         self.stateful_output = self.observer.has_memory or self.action_map.has_memory
         self.measures_valve = self.observer.measures_valve
         self._paper = self.io == PolicyIO()  # the paper's policy: today's two lines, unchanged
