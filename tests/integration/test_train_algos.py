@@ -28,13 +28,19 @@ ALGOS = {
     "td3": ["algo=td3"],
     "sac_caps": ["algo=sac", *CAPS],
     "ddpg_caps": CAPS,
+    # Compiled, the default: SAC's reparameterisation and CAPS's draws are random ops inside the
+    # compiled graphs (Inductor's own seeds from the global generator), restored on resume too
+    "sac_caps_compiled": ["algo=sac", *CAPS, "agent.compile=true"],
 }
 LOSSES = {"td3_caps": ("loss_actor", "loss_qvalue", *CAPS_LOSSES), "sac": ("loss_actor", "loss_qvalue", "loss_alpha"),
           "td3": ("loss_actor", "loss_qvalue"), "sac_caps": ("loss_actor", "loss_qvalue", "loss_alpha", *CAPS_LOSSES),
-          "ddpg_caps": ("loss_actor", "loss_value", *CAPS_LOSSES)}
-# Each case trains three times (whole, killed, resumed): two in the fast suite (TD3 with CAPS, SAC
-# without), the other combinations in the slow one, to keep the fast suite fast.
-CASES = [name if name in ("td3_caps", "sac") else pytest.param(name, marks=pytest.mark.slow) for name in ALGOS]
+          "ddpg_caps": ("loss_actor", "loss_value", *CAPS_LOSSES),
+          "sac_caps_compiled": ("loss_actor", "loss_qvalue", "loss_alpha", *CAPS_LOSSES)}
+# Each case trains three times (whole, killed, resumed): three in the fast suite (TD3 with CAPS, SAC
+# without, SAC with CAPS compiled: about 20 s), the other combinations in the slow one, to keep the
+# fast suite fast.
+FAST = ("td3_caps", "sac", "sac_caps_compiled")
+CASES = [name if name in FAST else pytest.param(name, marks=pytest.mark.slow) for name in ALGOS]
 
 
 class Interrupt(Exception):
@@ -48,14 +54,16 @@ def _rows(path: Path) -> list[dict]:
 
 @pytest.mark.parametrize("name", CASES)
 def test_a_tiny_stage_trains_and_resumes_bit_for_bit(name, app_cfg, tmp_path):
-    over = [*TINY, *ALGOS[name]]
+    algo = ALGOS[name]
+    over = [*(o for o in TINY if not (o.startswith("agent.compile=") and any(a.startswith("agent.compile=") for a in algo))),
+            *algo]
     summary = run_training(app_cfg("train", over), tmp_path / "whole")
     assert summary["stages"][0]["episodes"] == 20 and summary["stages"][0]["updates"] == 150
     rows = _rows(tmp_path / "whole" / "metrics.csv")
     assert all(float(rows[-1][k]) == float(rows[-1][k]) for k in LOSSES[name])  # columns present, not NaN
     assert all(float(rows[-1][k]) > 0 for k in CAPS_LOSSES if k in LOSSES[name])  # the CAPS terms are on
     ckpt = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
-    assert ckpt["signature"]["algo"] == name.removesuffix("_caps")
+    assert ckpt["signature"]["algo"] == name.removesuffix("_compiled").removesuffix("_caps")
 
     def kill(counters):
         if counters["episodes"] == 10:  # after the checkpoint at 10 episodes (75 updates)
