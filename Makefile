@@ -198,6 +198,22 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 # continue a killed study. BUDGET is curriculum.budget_scale (1.0, the full budget, by default).
 STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo wear_deadband_price
 STUDY_SWEEPS_reading := reading_author reading_ablation
+# Runs of a study outside its sweeps, each at its own budget whatever BUDGET is, after the sweeps:
+# one line each, <directory under train/> <curriculum.budget_scale> <train overrides>, the seeds as
+# agents of one process. The wear study's confirmations at the full budget (5 seeds of its leading
+# arms) and two arms of its screen that no sweep file spans: `make study-wear BUDGET=0.2` trains
+# the whole study as the README reports it (README "Studies", issue 15).
+define STUDY_RUNS_wear
+wear_confirm_full 1.0 sweep=wear_obs obs=history,valve_position seed=0 train.agents=5
+wear_residual_full 1.0 sweep=wear_confirm_residual seed=0 train.agents=5
+wear_history_reward_full 1.0 sweep=wear_history_reward reward.travel_weight=0.01 seed=0 train.agents=5
+wear_travel_budget_full 1.0 sweep=wear_travel_budget reward.travel_budget=0.135 seed=0 train.agents=5
+wear_deadband_full 1.0 sweep=wear_deadband reward.deadband=1 reward.travel_weight=0.01 seed=0 train.agents=5
+wear_deadband_price_full 1.0 sweep=wear_deadband_price reward.deadband=0.5 reward.travel_weight=0.03 seed=0 train.agents=5
+wear_deadband_budget 0.2 sweep=wear_deadband_price reward.deadband=0.5 reward.travel_weight=0.03 reward.travel_budget=0.135 seed=0 train.agents=3
+wear_travel_budget_lr 0.2 sweep=wear_travel_budget reward.travel_dual_lr=0.01,0.003 reward.travel_budget=0.135,0.27 seed=0 train.agents=3
+endef
+export STUDY_RUNS_wear
 STUDY_ROOT ?= runs
 STUDY_DIR = $(STUDY_ROOT)/study-$*
 STUDY_JOBS ?= 2
@@ -223,6 +239,12 @@ study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): tr
 	  $(STUDY_TIMED) train_$$s -- $(BIN)/python -m valve_torchrl.train -m sweep=$$s curriculum.budget_scale=$(BUDGET) \
 	    resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS) \
 	    hydra.sweep.dir=$(STUDY_DIR)/train/$$s || exit 1; \
+	done
+	printf '%s\n' "$$STUDY_RUNS_$*" | while read -r name budget over; do \
+	  test -n "$$name" || continue; \
+	  $(STUDY_TIMED) train_$$name -- $(BIN)/python -m valve_torchrl.train -m $$over curriculum.budget_scale=$$budget \
+	    resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS) \
+	    hydra.sweep.dir=$(STUDY_DIR)/train/$$name </dev/null || exit 1; \
 	done
 	$(STUDY_TIMED) evaluate -- $(MAKE) --no-print-directory study-eval-$*
 	$(STUDY_TIMED) frontier -- $(MAKE) --no-print-directory study-frontier-$*
