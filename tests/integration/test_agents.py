@@ -356,6 +356,20 @@ def test_the_train_app_writes_each_agent_a_job_directory(tmp_path):
     assert files() == before
 
 
+@pytest.mark.skipif(torch.cuda.is_available(), reason="auto is CUDA on this machine")
+@pytest.mark.parametrize("agents", [1, 2])
+def test_the_auto_device_trains_as_the_cpu_without_cuda(agents, app_cfg, tmp_path):
+    """env.device=auto (CUDA when present) resolves to the CPU here: the rows of env.device=cpu."""
+    for dev in ("cpu", "auto"):
+        run_training(app_cfg("train", [*TINY, f"train.agents={agents}", f"env.device={dev}", f"sim.device={dev}"]),
+                     tmp_path / dev)
+    found = sorted(p.relative_to(tmp_path / "cpu") for p in (tmp_path / "cpu").rglob("metrics.csv"))
+    assert len(found) == agents
+    for rel in found:
+        strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in rows(tmp_path / "cpu" / rel)]
+        assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in rows(tmp_path / "auto" / rel)]
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 @pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
 def test_agents_train_on_cuda(algo, app_cfg, tmp_path):

@@ -35,6 +35,7 @@ from valve_torchrl.config import EnvConfig, RewardConfig
 from valve_torchrl.controllers.policy_io import PolicyIO
 from valve_torchrl.envs.valve_env import ValveEnv
 from valve_torchrl.plant.signals import Disturbances
+from valve_torchrl.simulation import resolve_device
 
 __all__ = ["make_env", "observation_affine", "observation_norm"]
 
@@ -99,7 +100,7 @@ def make_env(
         sim_dt=sim_dt, agent_dt=agent_dt, episode_steps=env_cfg.episode_steps,
         reward_cfg=reward_cfg, disturbances=disturbances,
         reference_base=env_cfg.reference_base, reference_high=env_cfg.reference_high,
-        device=env_cfg.device, seed=seed, io=io, reset=env_cfg.reset, command_map=env_cfg.command_map,
+        device=resolve_device(env_cfg.device), seed=seed, io=io, reset=env_cfg.reset, command_map=env_cfg.command_map,
         valve_clip=valve_clip, valve_boundary=valve_boundary, error_integral=env_cfg.error_integral,
         **base_kwargs,
     )

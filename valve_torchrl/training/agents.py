@@ -73,7 +73,7 @@ from valve_torchrl.agents.stacking import (
 from valve_torchrl.config import ConfigError, TrainConfig
 from valve_torchrl.envs.agents_env import make_agents_env
 from valve_torchrl.io import atomic_write_json, guard_fresh
-from valve_torchrl.simulation import make_disturbances
+from valve_torchrl.simulation import make_disturbances, resolve_device
 from valve_torchrl.training.curriculum import (
     CurvesPlotter,
     _started,
@@ -301,7 +301,7 @@ def train_agents_stage(
     for d in out_dirs:
         d.mkdir(parents=True, exist_ok=True)
     seeds = [c.seed * 1000 + st.seed_offset for c, st in zip(cfgs, stages, strict=True)]
-    device = torch.device(cfg.env.device)
+    device = resolve_device(cfg.env.device)  # auto: CUDA when present
 
     # Create the env, and each agent from its own seed with its stream, as its separate run does
     env = make_agents_env(cfg.env, [c.reward for c in cfgs], seeds=seeds, plant_kind=cfg.plant.kind, k=cfg.plant.k,
