@@ -55,6 +55,56 @@ def test_author_code_composes_every_item_and_paper_text_none(app_cfg):
     assert (ev.reading, ev.valve.clip, ev.valve.boundary, ev.sim.y0) == ("author_code", False, "zero", None)
 
 
+def test_the_author_schedule_updates_once_per_agent_step(app_cfg, tmp_path):
+    """Item 8: one env, one frame a batch, one update after every stored frame once the buffer holds
+    a batch: updates = frames - (batch_size - 1), counted by hand from the schedule."""
+    over = ["reading=author_schedule", "grade=I_1", "agent.compile=false", "train.progress=false", "logger=none",
+            "train.validate_every=1000", "train.episodes=2", "env.episode_steps=100"]
+    stage = run_training(app_cfg("train", over), tmp_path)["stages"][0]
+    batch = app_cfg("train", over).cfg.agent.batch_size
+    assert stage["frames"] == 2 * 100  # one env, two episodes of 100 agent steps
+    assert stage["updates"] == stage["frames"] - (batch - 1)
+
+
+def test_skipping_the_collectors_self_copy_changes_nothing(app_cfg, tmp_path, monkeypatch):
+    """The collector acts through the agent's own policy here, so training.stage.weight_publisher
+    calls nothing; forcing TorchRL's update_policy_weights_ after every batch trains the same run."""
+    from torchrl.collectors import Collector
+
+    from valve_torchrl.training import stage as stage_module
+
+    over = ["reading=author_schedule", "grade=I_1", "agent.compile=false", "train.progress=false", "logger=none",
+            "train.validate_every=1000", "train.episodes=2", "env.episode_steps=100"]
+    calls = []
+    real = Collector.update_policy_weights_
+    monkeypatch.setattr(Collector, "update_policy_weights_",
+                        lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
+    run_training(app_cfg("train", over), tmp_path / "skipped")
+    assert not calls  # the agent's own tensors: nothing to copy
+    monkeypatch.setattr(stage_module, "weight_publisher", lambda collector, policy: collector.update_policy_weights_)
+    run_training(app_cfg("train", over), tmp_path / "copied")
+    assert len(calls) == 200  # every batch of one frame
+    a, b = (load_checkpoint(tmp_path / d / "checkpoint.pt")["loss"] for d in ("skipped", "copied"))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_publisher_calls_the_collector_when_it_acts_through_a_copy():
+    """A collector acting through copies of the policy's tensors (another device, a cast) gets its update."""
+    import copy
+    from types import SimpleNamespace
+
+    from valve_torchrl.training.stage import weight_publisher
+
+    policy = torch.nn.Linear(3, 1)
+    called = []
+    collector = SimpleNamespace(policy=copy.deepcopy(policy), update_policy_weights_=lambda: called.append(1))
+    weight_publisher(collector, policy)()
+    assert called == [1]
+    collector.policy = torch.nn.Sequential(policy)  # wraps the policy itself: its own tensors
+    weight_publisher(collector, policy)()
+    assert called == [1]
+
+
 def test_the_first_agent_above_keep_at_is_kept_in_policy_pt_and_the_checkpoint(app_cfg, tmp_path):
     # keep_at below any return: the agent after episode 1 is kept; three episodes in all.
     over = [*AUTHOR, "train.episodes=3", "train.keep_at=-1e9", "train.keep_stop_at=null"]

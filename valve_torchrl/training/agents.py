@@ -118,6 +118,7 @@ from valve_torchrl.training.stage import (
     metrics_columns,
     network_signature,
     stage_policy_io,
+    weight_publisher,
 )
 from valve_torchrl.training.state import TrainingState
 
@@ -358,6 +359,7 @@ def train_agents_stage(
     collector = make_collector(env, policy, cfg.agent.collect_steps, cfg.env.episode_steps,
                                rounds_left=max(_rounds(stages[i].episodes, E) - round_now for i in live),
                                warmup_frames=0)
+    publish = weight_publisher(collector, policy)
     env_rngs = env.base_env.generators
     for i, (resumed, _) in enumerate(restore):
         if resumed is not None:  # after the collector's own first reset, as in the separate run
@@ -390,7 +392,7 @@ def train_agents_stage(
             for i, (tracker, st, s) in enumerate(zip(trackers, stages, states, strict=True)):
                 tracker.start(min(E, st.episodes - s.episodes) if active[i] else 0)
             collector.reset()  # every round starts from a reset (training.stage)
-            losses = _collect_round(batches, collector, trackers, rbs, stack, update, cfg, states, active)
+            losses = _collect_round(batches, publish, trackers, rbs, stack, update, cfg, states, active)
             new_rows = []
             for i in (i for i in range(n) if active[i]):
                 rows = _log_round(trackers[i], losses[i], time.perf_counter() - t0[i], stages[i], agents[i],
@@ -448,9 +450,11 @@ def _stream(seed: int, device: torch.device) -> torch.Generator:
 
 
 # --------------------------------------------------------------------- a round's batches
-def _collect_round(batches: Iterator, collector, trackers: list[_RoundTracker], rbs: list, stack: AgentStack, update,
-                   cfg: TrainConfig, states: list[TrainingState], active: list[bool]) -> list[dict[str, float]]:
-    """One round's batches: each agent stores its valid frames and does its updates; its mean losses."""
+def _collect_round(batches: Iterator, publish: Callable[[], None], trackers: list[_RoundTracker], rbs: list,
+                   stack: AgentStack, update, cfg: TrainConfig, states: list[TrainingState],
+                   active: list[bool]) -> list[dict[str, float]]:
+    """One round's batches: each agent stores its valid frames and does its updates (then
+    ``publish``, ``training.stage.weight_publisher``); its mean losses."""
     a, n, E = cfg.agent, stack.n_agents, cfg.env.num_envs
     names = stack.loss_names
     sums = torch.zeros(len(names), n)  # each agent's running sums, as a separate run's start at 0.0
@@ -479,7 +483,7 @@ def _collect_round(batches: Iterator, collector, trackers: list[_RoundTracker], 
             counts += ran
         for i in range(n):
             states[i].updates += n_up[i]
-        collector.update_policy_weights_()
+        publish()
     out = []
     for i in range(n):
         out.append({name: float(sums[j, i]) / int(counts[j, i]) if counts[j, i] else math.nan
