@@ -212,6 +212,7 @@ def test_a_command_past_the_travel_is_refused_where_the_valve_clips(app_cfg, tmp
     ("valve.boundary=slip", r"valve\.boundary must be one of \['stick', 'zero'\], got 'slip'"),
     ("reward.min_flow=150", r"reward\.min_flow must be < reward\.max_flow = 120"),
     ("train.keep_window=0", r"train\.keep_window must be >= 1 \(episodes\)"),
+    ("train.keep_stop_at=600", r"train\.keep_stop_at must be >= train\.keep_at = 700"),  # would stop before keeping
 ])
 def test_bad_reading_keys_are_refused_naming_the_key_and_nothing_written(override, match, app_cfg, tmp_path):
     with pytest.raises(ConfigError, match=match):

@@ -180,6 +180,11 @@ def validate_train(cfg: TrainConfig) -> None:
     validate_algo(cfg.algo, cfg.agent)
     _validate_schedule(cfg)
     _validate_validation_step(cfg)
+    t = cfg.train
+    # first_above stops at keep_stop_at: below keep_at a stage could stop before it kept an agent
+    require(t.keep != "first_above" or t.keep_stop_at is None or t.keep_stop_at >= t.keep_at,
+            "train.keep_stop_at", f">= train.keep_at = {t.keep_at:g} (or null) under train.keep=first_above",
+            t.keep_stop_at)
     check_device(cfg.sim.device, "sim.device")
     stages = cfg.curriculum.stages
     if stages is not None and len(stages) == 0:
