@@ -198,11 +198,12 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 # continue a killed study. BUDGET is curriculum.budget_scale (1.0, the full budget, by default).
 STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo wear_deadband_price
 STUDY_SWEEPS_reading := reading_author reading_ablation
-# Runs of a study outside its sweeps, each at its own budget whatever BUDGET is, after the sweeps:
-# one line each, <directory under train/> <curriculum.budget_scale> <train overrides>, the seeds as
-# agents of one process. The wear study's confirmations at the full budget (5 seeds of its leading
-# arms) and two arms of its screen that no sweep file spans: `make study-wear BUDGET=0.2` trains
-# the whole study as the README reports it (README "Studies", issue 15).
+# Runs of a study outside its sweeps, after them: one line each, <directory under train/>
+# <curriculum.budget_scale, or - for BUDGET> <train overrides>, the seeds as agents of one process.
+# The wear study's confirmations at the full budget (5 seeds of its leading arms) and two arms of its
+# screen that no sweep file spans: `make study-wear BUDGET=0.2` trains the whole study as the README
+# reports it (README "Studies", issue 15). The reading study's item 8 (the author's schedule, one
+# env and one update a step: about 1.4 h a seed at the full budget), 3 seeds at the study's BUDGET.
 define STUDY_RUNS_wear
 wear_confirm_full 1.0 sweep=wear_obs obs=history,valve_position seed=0 train.agents=5
 wear_residual_full 1.0 sweep=wear_confirm_residual seed=0 train.agents=5
@@ -214,6 +215,10 @@ wear_deadband_budget 0.2 sweep=wear_deadband_price reward.deadband=0.5 reward.tr
 wear_travel_budget_lr 0.2 sweep=wear_travel_budget reward.travel_dual_lr=0.01,0.003 reward.travel_budget=0.135,0.27 seed=0 train.agents=3
 endef
 export STUDY_RUNS_wear
+define STUDY_RUNS_reading
+reading_ablation_schedule - sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
+endef
+export STUDY_RUNS_reading
 STUDY_ROOT ?= runs
 STUDY_DIR = $(STUDY_ROOT)/study-$*
 STUDY_JOBS ?= 2
@@ -241,7 +246,7 @@ study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): tr
 	    hydra.sweep.dir=$(STUDY_DIR)/train/$$s || exit 1; \
 	done
 	printf '%s\n' "$$STUDY_RUNS_$*" | while read -r name budget over; do \
-	  test -n "$$name" || continue; \
+	  test -n "$$name" || continue; test "$$budget" != - || budget=$(BUDGET); \
 	  $(STUDY_TIMED) train_$$name -- $(BIN)/python -m valve_torchrl.train -m $$over curriculum.budget_scale=$$budget \
 	    resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS) \
 	    hydra.sweep.dir=$(STUDY_DIR)/train/$$name </dev/null || exit 1; \
