@@ -234,6 +234,8 @@ FRONT_FROM_VALVE := clipped
 FRONT_ARGS_unclipped := frontier.grid.Kp=$${geomspace:0.02,20,32}
 STUDY_RESULTS = $(BIN)/python -m valve_torchrl.reporting.results
 STUDY_TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(STUDY_DIR) --step
+# How a study trains (its sweeps and its listed runs alike): a resumable multirun, after the run's own overrides
+STUDY_TRAIN_OPTS = resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS)
 
 studies: ## List the studies and their sweeps (run one with make study-<name>)
 	@$(foreach s,wear reading,printf "  study-%-10s %s\n" $(s) "$(STUDY_SWEEPS_$(s))";)
@@ -242,14 +244,12 @@ study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): tr
 	@test -n "$(STUDY_SWEEPS_$*)" || { echo "study-$*: no such study (make studies lists them)"; exit 2; }
 	for s in $(STUDY_SWEEPS_$*); do \
 	  $(STUDY_TIMED) train_$$s -- $(BIN)/python -m valve_torchrl.train -m sweep=$$s curriculum.budget_scale=$(BUDGET) \
-	    resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS) \
-	    hydra.sweep.dir=$(STUDY_DIR)/train/$$s || exit 1; \
+	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$$s || exit 1; \
 	done
 	printf '%s\n' "$$STUDY_RUNS_$*" | while read -r name budget over; do \
 	  test -n "$$name" || continue; test "$$budget" != - || budget=$(BUDGET); \
 	  $(STUDY_TIMED) train_$$name -- $(BIN)/python -m valve_torchrl.train -m $$over curriculum.budget_scale=$$budget \
-	    resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS) \
-	    hydra.sweep.dir=$(STUDY_DIR)/train/$$name </dev/null || exit 1; \
+	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$$name </dev/null || exit 1; \
 	done
 	$(STUDY_TIMED) evaluate -- $(MAKE) --no-print-directory study-eval-$*
 	$(STUDY_TIMED) frontier -- $(MAKE) --no-print-directory study-frontier-$*

@@ -69,6 +69,10 @@ PID = "pid"
 RL = "ddpg"
 
 
+def _value(run: Mapping, experiment: str, metric: str) -> float | None:
+    return (run["metrics"].get(experiment) or {}).get(metric)
+
+
 def _finite(v) -> bool:
     return v is not None and math.isfinite(v)
 
@@ -76,12 +80,11 @@ def _finite(v) -> bool:
 def _values(runs: Sequence[Mapping], experiment: str, metric: str) -> list[float]:
     """The runs' finite values of ``metric``: a diverged evaluation's NaN or inf is no score for
     the few-seed statistics (``_nonfinite`` counts them for the table)."""
-    return [v for r in runs if _finite(v := (r["metrics"].get(experiment) or {}).get(metric))]
+    return [v for r in runs if _finite(v := _value(r, experiment, metric))]
 
 
 def _nonfinite(runs: Sequence[Mapping], experiment: str, metric: str) -> int:
-    values = [(r["metrics"].get(experiment) or {}).get(metric) for r in runs]
-    return sum(v is not None and not math.isfinite(v) for v in values)
+    return sum(v is not None and not _finite(v) for v in (_value(r, experiment, metric) for r in runs))
 
 
 def _score_matrix(runs: Sequence[Mapping], experiments: Sequence[str], metric: str,
@@ -90,7 +93,7 @@ def _score_matrix(runs: Sequence[Mapping], experiments: Sequence[str], metric: s
     each divided by ``scale[experiment]`` if given."""
     rows = []
     for r in runs:
-        row = [(r["metrics"].get(e) or {}).get(metric) for e in experiments]
+        row = [_value(r, e, metric) for e in experiments]
         if all(_finite(v) for v in row):
             rows.append([v / scale[e] if scale else v for v, e in zip(row, experiments, strict=True)])
     return np.asarray(rows, dtype=float).reshape(len(rows), len(experiments))
@@ -145,11 +148,10 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
     for arm, runs in sorted(by_arm.items()):
         exps = {}
         for expt in experiments:
-            rows = [r["metrics"].get(expt) or {} for r in runs]
             iaes = _values(runs, expt, "iae")
             pid_iae = (pid.get(expt) or {}).get("iae")
             exps[expt] = {  # NaN or inf (a diverged evaluation) counted in "nonfinite", not summarised
-                "metrics": {k: quartiles([v for m in rows if (v := m.get(k)) is None or math.isfinite(v)])
+                "metrics": {k: quartiles([v for r in runs if (v := _value(r, expt, k)) is None or _finite(v)])
                             for k in AGG_METRICS},
                 "beats_pid": {"count": None if pid_iae is None else int(sum(v < pid_iae for v in iaes)),
                               "n": len(iaes), "pid_iae": pid_iae},

@@ -577,13 +577,14 @@ def find_jobs(sweep_dir: str | Path) -> list[SweepJob]:
         if listing is None:
             found.append(((_job_num(run_dir), 0), _job(run_dir, error, {})))
             continue
+        # An agent not started yet has no .hydra/: its separate run's overrides, from the listing
+        shared = {key: value for key, value in job_overrides(run_dir).items()
+                  if key not in ("train.agents", "train.axes")}
+        num = _job_num(run_dir)
         for k, agent in enumerate(listing["agents"]):
-            # An agent not started yet has no .hydra/: its separate run's overrides, from the listing
-            planned = {key: value for key, value in job_overrides(run_dir).items()
-                       if key not in ("train.agents", "train.axes")}
-            planned.update({"seed": str(agent["seed"]),
-                            **{key: str(agent[key]) for key in listing.get("axes", {}) if key in agent}})
-            found.append(((_job_num(run_dir), k), _job(run_dir / agent["dir"], error, planned)))
+            planned = {**shared, "seed": str(agent["seed"]),
+                       **{key: str(agent[key]) for key in listing.get("axes", {}) if key in agent}}
+            found.append(((num, k), _job(run_dir / agent["dir"], error, planned)))
     found.sort(key=lambda item: item[0])
     return [dataclasses.replace(job, num=num) for (num, _), job in found]
 
