@@ -33,8 +33,8 @@ from valve_torchrl.evaluation import EvaluationCase, EvaluationPlan
 from valve_torchrl.frontier_evaluation import FrontierPlan
 from valve_torchrl.training.plan import AgentRun, TrainPlan, agent_points
 
-__all__ = ["agent_config", "evaluation_plan", "frontier_plan", "load_option", "report_config", "stability_config", "to_typed",
-           "train_plan"]
+__all__ = ["agent_config", "check_app_reading", "check_reading_keeps_choices", "evaluation_plan", "frontier_plan", "load_option",
+           "report_config", "stability_config", "to_typed", "train_plan"]
 
 
 def load_option(group: str, name: str, key: str) -> DictConfig:
@@ -48,6 +48,81 @@ def load_option(group: str, name: str, key: str) -> DictConfig:
         options = [o for o in (err.options or []) if not o.startswith("base_")]
         raise ConfigError(f"{key}: unknown {group} {name!r}; options are {options}") from None
     return OmegaConf.select(composed, group.replace("/", "."))
+
+
+def _flat(node, prefix: str = "") -> dict[str, Any]:
+    """``{dotted key: value}`` of a config's leaves, unresolved (lists are leaves)."""
+    if not isinstance(node, dict):
+        return {prefix: node}
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        out.update(_flat(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _composed_alone(override: str) -> dict[str, Any]:
+    """The flat, unresolved config of one ``+group=option`` composed on an empty primary config."""
+    return _flat(OmegaConf.to_container(compose(config_name=None, overrides=[override]), resolve=False))
+
+
+def check_reading_keeps_choices(cfg: DictConfig, config_name: str, choices: dict, task: list[str]) -> None:
+    """Refuse a group option of the command line whose keys the reading silently replaces.
+
+    ``reading`` (and the train app's ``reading/train``) come after the other groups in the
+    defaults list, so that a reading's keys replace the default options' (``agent.actor.head``,
+    ``reward.kind``, ...). A group chosen on the command line (``reward=discrete``) comes in the
+    same place, so the reading would replace what that choice sets as well: ``reward=discrete
+    reading=author_code`` would train ``reward.kind=hybrid_max``. **Decision:** a key the chosen
+    option sets differently from the group's default option, that the reading also sets, and
+    that the composed config no longer holds, is an error that names the key and the remedy (the
+    key on the command line, which Hydra applies after every group). Keys the choice leaves at the
+    default option's value (``reward=discrete`` does not change ``reward.max_flow``) take the
+    reading's value, as they would with the default option.
+
+    ``choices`` is Hydra's ``runtime.choices``, ``task`` its ``overrides.task``, of the run.
+    """
+    reading = choices.get("reading")
+    if reading is None:
+        return
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(list(task))
+    chosen = {o.key_or_group: o.value() for o in parsed
+              if not o.is_delete() and o.key_or_group in choices and isinstance(o.value(), str)}
+    chosen = {g: v for g, v in chosen.items() if not g.startswith(("reading", "hydra/"))}
+    if not chosen:
+        return
+    readings = [f"+reading={reading}"] + ([f"+reading/train={choices['reading/train']}"]
+                                          if choices.get("reading/train") else [])
+    set_by_reading: dict[str, Any] = {}
+    for override in readings:
+        set_by_reading.update(_composed_alone(override))
+    at_risk = {g: v for g, v in chosen.items() if any(k.startswith(g.replace("/", ".") + ".") for k in set_by_reading)}
+    if not at_risk:
+        return
+    defaults = compose(config_name=config_name, overrides=[], return_hydra_config=True).hydra.runtime.choices
+    final = _flat(OmegaConf.to_container(cfg, resolve=False))
+    for group, option in sorted(at_risk.items()):
+        package = group.replace("/", ".")
+        if defaults.get(group) in (None, option):
+            continue
+        mine = _composed_alone(f"+{group}={option}")
+        default = _composed_alone(f"+{group}={defaults[group]}")
+        for key in sorted(k for k in mine if k.startswith(package + ".") and k in set_by_reading):
+            if mine[key] != default.get(key) and final.get(key) != mine[key]:
+                raise ConfigError(
+                    f"{group}={option} sets {key}={mine[key]}, but reading={reading} sets {key}="
+                    f"{set_by_reading[key]} after the groups, so the run would use {key}={final.get(key)}. "
+                    f"Pass the key on the command line too ({group}={option} {key}={mine[key]}): a key "
+                    "given there applies after every group.")
+
+
+def check_app_reading(cfg: DictConfig) -> None:
+    """:func:`check_reading_keeps_choices` for the running Hydra app's ``cfg``."""
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    check_reading_keeps_choices(cfg, hc.job.config_name, dict(hc.runtime.choices), list(hc.overrides.task))
 
 
 # ----------------------------------------------------------------------------------- train

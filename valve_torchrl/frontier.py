@@ -20,7 +20,7 @@ from valve_torchrl.analysis.frontier import (
     travel_at,
 )
 from valve_torchrl.config import CONF_DIR
-from valve_torchrl.entry import frontier_plan
+from valve_torchrl.entry import check_app_reading, frontier_plan
 from valve_torchrl.frontier_evaluation import run_frontier
 
 __all__ = ["Front", "distance_to_front", "front_of", "interpolate", "main", "travel_at"]
@@ -28,6 +28,7 @@ __all__ = ["Front", "distance_to_front", "front_of", "interpolate", "main", "tra
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="frontier")
 def main(cfg: DictConfig) -> dict:
+    check_app_reading(cfg)
     return run_frontier(frontier_plan(cfg), HydraConfig.get().runtime.output_dir)
 
 

@@ -15,10 +15,12 @@ from omegaconf import DictConfig
 
 from valve_torchrl.apps import run_stability_job
 from valve_torchrl.config import CONF_DIR
+from valve_torchrl.entry import check_app_reading
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="stability")
 def main(cfg: DictConfig) -> dict:
+    check_app_reading(cfg)
     return run_stability_job(cfg, HydraConfig.get().runtime.output_dir)  # run_stability, or resume=true
 
 

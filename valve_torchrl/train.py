@@ -25,7 +25,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from valve_torchrl.config import CONF_DIR
-from valve_torchrl.entry import agent_config, train_plan
+from valve_torchrl.entry import agent_config, check_app_reading, train_plan
 from valve_torchrl.io import atomic_write_text
 from valve_torchrl.training.curriculum import run_training
 
@@ -59,6 +59,7 @@ def main(cfg: DictConfig) -> float:
     if cfg.threads is None:
         with open_dict(cfg):
             cfg.threads = job_threads(hc)
+    check_app_reading(cfg)
     plan = train_plan(cfg)
     if plan.agents:  # N agents in one process, each agent's directory a run with its own .hydra/
         from valve_torchrl.training.agents import run_agents

@@ -238,3 +238,69 @@ def test_train_app_runs_the_graded_curriculum_under_author_code(tmp_path):
     training = json.loads((tmp_path / "training.json").read_text())
     assert [s["grade"] for s in training["stages"]] == ["I_1", "I_2", "II", "III", "IV", "V", "VI"]
     assert declared(load_policy(tmp_path / "policy.pt"))["command_map"] == "identity"
+
+
+# ---- a group chosen on the command line under a reading (the reading comes after the groups)
+def _checked(overrides: list[str], config_name: str = "train"):
+    """Compose as the app does, then run the app's check on Hydra's own choices and overrides."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from valve_torchrl.config import CONF_DIR
+    from valve_torchrl.entry import check_reading_keeps_choices
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
+            check_reading_keeps_choices(cfg, config_name, dict(cfg.hydra.runtime.choices),
+                                        list(cfg.hydra.overrides.task))
+            return cfg
+    finally:
+        GlobalHydra.instance().clear()
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    # conf/reward/discrete.yaml sets kind: discrete; reading/train/author_code.yaml sets kind: hybrid_max
+    (["reading=author_code", "reward=discrete"],
+     "reward=discrete sets reward.kind=discrete, but reading=author_code sets reward.kind=hybrid_max"),
+    # conf/exploration/none.yaml sets sigma_pct: 0.0; the toolbox's default the reading sets is 0.3
+    (["reading=author_code", "exploration=none"],
+     "exploration=none sets exploration.sigma_pct=0.0, but reading=author_code sets exploration.sigma_pct=0.3"),
+])
+def test_a_group_choice_the_reading_would_replace_is_refused_with_its_remedy(overrides, message):
+    with pytest.raises(ConfigError, match="Pass the key on the command line too") as err:
+        _checked(overrides)
+    assert message in str(err.value)
+
+
+def test_a_group_choice_the_reading_keeps_or_a_key_restores_composes_as_asked():
+    # the remedy: the key on the command line applies after the reading
+    cfg = _checked(["reading=author_code", "reward=discrete", "reward.kind=discrete"])
+    assert (cfg.reward.kind, cfg.reward.name, cfg.reward.max_flow, cfg.reward.stop_at_min) == (
+        "discrete", "discrete", 120.0, False)  # the author's stop (item 4) on the chosen reward
+    # item 4 alone sets only the stop, which reward=discrete leaves at the default option's 200
+    cfg = _checked(["reading=author_stop", "reward=discrete"])
+    assert (cfg.reward.kind, cfg.reward.max_flow, cfg.reward.stop_at_min) == ("discrete", 120.0, False)
+    # groups the reading does not set, and the paper's reading (it sets only the valve's two keys)
+    assert _checked(["reading=author_code", "obs=history", "algo=td3"]).obs.kind == "history"
+    assert _checked(["reward=discrete", "exploration=none"]).reward.kind == "discrete"
+    assert _checked(["reading=author_code", "experiment=expt1_constant"], "evaluate").valve.clip is False
+
+
+@pytest.mark.parametrize("reading", ["paper_text", "author_code", "author_head", "author_valve", "author_reset",
+                                     "author_stop", "author_exploration", "author_keep", "author_obs_norm",
+                                     "author_schedule", "author_code_rounds"])
+def test_every_reading_composes_with_the_default_groups(reading):
+    assert _checked([f"reading={reading}"]).reading == reading
+
+
+def test_the_train_app_refuses_the_replaced_choice_before_writing_results(tmp_path):
+    run_dir = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "valve_torchrl.train", "reading=author_code", "reward=discrete",
+                          "train.progress=false", f"hydra.run.dir={run_dir}"],
+                         capture_output=True, text=True, timeout=300, cwd=Path(__file__).parents[2])
+    assert res.returncode == 1
+    assert "ConfigError: reward=discrete sets reward.kind=discrete" in res.stderr and "Traceback" not in res.stderr
+    written = {str(p.relative_to(run_dir)) for p in run_dir.rglob("*") if p.is_file()}
+    assert written <= {"train.log", ".hydra/config.yaml", ".hydra/hydra.yaml", ".hydra/overrides.yaml"}
