@@ -19,7 +19,7 @@ from valve_torchrl.checkpoint import load_checkpoint
 from valve_torchrl.config import ConfigError
 from valve_torchrl.controllers.policy import load_policy
 from valve_torchrl.reporting.results import find_jobs, find_training_runs
-from valve_torchrl.training.agents import run_agents
+from valve_torchrl.training.agents import AgentStreams, run_agents
 from valve_torchrl.training.curriculum import run_training as run_one
 
 
@@ -377,6 +377,48 @@ def test_agents_train_on_cuda(algo, app_cfg, tmp_path):
                                              f"algo={algo}"]), tmp_path)  # TINY: eager (SAC stacks eager only)
     assert len(summary["agents"]) == 2
     assert all(len(rows(tmp_path / d / "metrics.csv")) == 10 for d in ("0_seed:0", "1_seed:1"))
+
+
+def test_an_agents_streams_on_the_cpu_are_its_separate_runs_one_global_stream():
+    torch.manual_seed(7)
+    expected = torch.rand(3)  # what the separate run's global RNG draws next, from the state after seeding
+    torch.manual_seed(7)
+    streams = AgentStreams.after_build(7, torch.device("cpu"))
+    assert streams.draws is streams.replay and set(streams.state()) == {"torch"}  # a checkpoint as before
+    state = streams.state()
+    assert torch.equal(torch.rand(3, generator=streams.replay), expected)
+    streams.load_state(state)
+    assert torch.equal(torch.rand(3, generator=streams.draws), expected)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_an_agents_streams_on_cuda_draw_replay_on_the_cpu_and_the_rest_on_the_device():
+    torch.manual_seed(7)
+    cpu_next = torch.rand(3)
+    streams = AgentStreams.after_build(7, torch.device("cuda"))
+    assert streams.replay.device.type == "cpu" and streams.draws.device.type == "cuda"
+    torch.manual_seed(7)
+    assert torch.equal(torch.rand(3, generator=streams.replay), cpu_next)  # set from the state seeded above
+    assert torch.equal(torch.rand(3, generator=streams.draws, device="cuda"), torch.rand(3, device="cuda"))
+    state = streams.state()
+    assert set(state) == {"torch", "torch_device"}
+    replay_next = torch.rand(3, generator=streams.replay)
+    draws_next = torch.rand(3, generator=streams.draws, device="cuda")
+    streams.load_state(state)
+    assert torch.equal(torch.rand(3, generator=streams.replay), replay_next)
+    assert torch.equal(torch.rand(3, generator=streams.draws, device="cuda"), draws_next)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_a_killed_run_of_agents_on_cuda_resumes_to_the_uninterrupted_result(app_cfg, tmp_path):
+    """Replay on the CPU (the checkpoint's ``torch``), the networks' draws on the device (its
+    ``torch_device``): both restored, so the resumed run is the uninterrupted one."""
+    over = [*TINY, "train.agents=2", "env.device=cuda", "sim.device=cuda"]
+    assert_kill_and_resume_is_uninterrupted(app_cfg, tmp_path, over)
+    rng = load_checkpoint(tmp_path / "killed" / "0_seed:0" / "checkpoint.pt")["rng"]
+    assert set(rng) == {"torch", "torch_device", "env"}
+    policy = load_policy(tmp_path / "killed" / "0_seed:0" / "policy.pt")  # policy.pt is the CPU's
+    assert all(t.device.type == "cpu" for t in policy.parameters())
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")

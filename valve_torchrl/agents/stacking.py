@@ -212,6 +212,11 @@ class AgentStack:
     def n_agents(self) -> int:
         return len(self.agents)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the stacked parameters live: the update's batches go there."""
+        return self.groups[0][0][0].device
+
     def agent_dim(self, t: torch.Tensor) -> int:
         """The agents' dimension of the stacked tensor ``t`` (of the loss, or its gradient's)."""
         return self._dims.get(id(t), 0)

@@ -12,7 +12,8 @@ recipe for N agents:
 - **per-agent RNG streams**: what a separate run draws from the global RNG after building its
   agent (exploration noise, replay indices, CAPS's spatial perturbations, TD3's target
   smoothing noise) agent ``i`` draws from a ``torch.Generator`` that starts from that same
-  state, in the same order;
+  state, in the same order (:class:`AgentStreams`; on CUDA the device's draws have a generator
+  of their own, seeded with the agent's seed, and the replay indices stay on the CPU's);
 - **per-agent replay**: one ``TensorDictReplayBuffer`` per agent (its own ``LazyTensorStorage``,
   its sampler drawing from the agent's stream), one block of indices per agent per batch;
 - **per-agent counts**: each agent stores its own valid frames and does ``utd x frames`` updates
@@ -52,6 +53,7 @@ import math
 import statistics
 import time
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -315,11 +317,11 @@ def train_agents_stage(
     for c, seed in zip(cfgs, seeds, strict=True):
         torch.manual_seed(seed)  # networks, noise and replay draws, as in the separate run
         agents.append(make_agent(c.agent, c.exploration, action_spec, fast_path=fast, algo=c.algo, obs_dim=io.width))
-        streams.append(_stream(seed, device))
+        streams.append(AgentStreams.after_build(seed, device))
     keeps = [make_keep_rule(c) for c in cfgs]
     rbs = [make_replay_buffer(c.agent.buffer_size, c.agent.sampler) for c in cfgs]
     for rb, stream in zip(rbs, streams, strict=True):
-        rb.set_rng(stream)
+        rb.set_rng(stream.replay)
     states = [TrainingState() for _ in range(n)]
     duals = [make_travel_dual(c.reward) for c in cfgs]  # each agent's travel budget's multiplier, or None
 
@@ -353,7 +355,8 @@ def train_agents_stage(
 
     # Create the collector, the loggers and the update
     E = cfg.env.num_envs
-    policy = AgentsPolicy([a.policy for a in agents], streams, E)
+    draws = [s.draws for s in streams]
+    policy = AgentsPolicy([a.policy for a in agents], draws, E)
     live = [i for i in range(n) if not finished[i]]
     round_now = min(states[i].rounds for i in live)
     collector = make_collector(env, policy, cfg.agent.collect_steps, cfg.env.episode_steps,
@@ -363,7 +366,7 @@ def train_agents_stage(
     env_rngs = env.base_env.generators
     for i, (resumed, _) in enumerate(restore):
         if resumed is not None:  # after the collector's own first reset, as in the separate run
-            streams[i].set_state(resumed["rng"]["torch"])
+            streams[i].load_state(resumed["rng"])
             env_rngs[i].set_state(resumed["rng"]["env"])
             trim_scalar_logs(out_dirs[i] / "logs", states[i].episodes)  # logged again below
     writers = [MetricsWriter(d / "metrics.csv", metrics_columns(a.loss_names, dual is not None), keep_rows=s.episodes)
@@ -372,7 +375,7 @@ def train_agents_stage(
                for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
     bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
                     f"{stages[0].name} x{n}")
-    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile, streams,
+    update = make_agents_update(stack, [c.agent.grad_clip for c in cfgs], cfg.agent.compile, draws,
                                 first_updates=[s.updates for s in states])
 
     # Run the rounds in lockstep: collect and update, then per agent log, validate, conclude, checkpoint
@@ -387,7 +390,7 @@ def train_agents_stage(
         batches = iter(collector)
         while not all(s.done for s in states):
             active = [not s.done and s.rounds == round_now for s in states]
-            kept = {i: (streams[i].get_state(), env_rngs[i].get_state())
+            kept = {i: (streams[i].state(), env_rngs[i].get_state())
                     for i in range(n) if not active[i] and not states[i].done}
             for i, (tracker, st, s) in enumerate(zip(trackers, stages, states, strict=True)):
                 tracker.start(min(E, st.episodes - s.episodes) if active[i] else 0)
@@ -405,12 +408,12 @@ def train_agents_stage(
                     _checkpoint(out_dirs[i] / "checkpoint.pt", stages[i], agents[i], rbs[i], env, states[i],
                                 signatures[i], config_dicts[i] if config_dicts else None, keeps[i],
                                 agent_state=stack.state_dict(i),
-                                rng={"torch": streams[i].get_state(), "env": env_rngs[i].get_state()},
+                                rng={**streams[i].state(), "env": env_rngs[i].get_state()},
                                 dual=duals[i])
                     last_ckpt[i] = states[i].episodes
                 new_rows += rows
             for i, (stream_state, env_state) in kept.items():  # sat this round out: as if it had not run
-                streams[i].set_state(stream_state)
+                streams[i].load_state(stream_state)
                 env_rngs[i].set_state(env_state)
             round_now += 1
             if bar is not None and new_rows:
@@ -439,14 +442,46 @@ def train_agents_stage(
     return results
 
 
-def _stream(seed: int, device: torch.device) -> torch.Generator:
-    """The agent's stream: what its separate run's global RNG holds now (after building its agent)."""
-    g = torch.Generator(device=device)
-    if device.type == "cpu":
-        g.set_state(torch.get_rng_state())
-    else:  # networks are built on the CPU: the device's global generator is as manual_seed left it
-        g.manual_seed(seed)
-    return g
+@dataclass
+class AgentStreams:
+    """One agent's RNG streams.
+
+    ``replay`` is the CPU generator its buffer's sampler draws indices from (TorchRL's samplers
+    draw on the CPU, whatever the networks' device). ``draws`` is the generator of its exploration
+    noise and its loss's random inputs (SAC's samples, TD3's target smoothing, CAPS's
+    perturbations), on the networks' device. On the CPU they are one generator, as the separate
+    run draws all of these from its one global RNG, in this order; on CUDA, two.
+    """
+
+    replay: torch.Generator
+    draws: torch.Generator
+
+    @classmethod
+    def after_build(cls, seed: int, device: torch.device) -> AgentStreams:
+        """What the agent's separate run's global RNGs hold now, right after ``manual_seed(seed)``
+        and building its agent on the CPU."""
+        replay = torch.Generator()
+        replay.set_state(torch.get_rng_state())
+        if device.type == "cpu":
+            return cls(replay, replay)
+        draws = torch.Generator(device=device)  # nothing has drawn on the device: as manual_seed left it
+        draws.manual_seed(seed)
+        return cls(replay, draws)
+
+    def state(self) -> dict[str, torch.Tensor]:
+        """The checkpoint's ``rng`` entries: ``torch``, the CPU stream (a separate run's
+        ``torch.get_rng_state()``), and ``torch_device`` when the draws have their own."""
+        out = {"torch": self.replay.get_state()}
+        if self.draws is not self.replay:
+            out["torch_device"] = self.draws.get_state()
+        return out
+
+    def load_state(self, rng: dict) -> None:
+        """Restore :meth:`state`'s entries (a CPU checkpoint has no ``torch_device``: the draws
+        keep their seeded state)."""
+        self.replay.set_state(rng["torch"])
+        if self.draws is not self.replay and "torch_device" in rng:
+            self.draws.set_state(rng["torch_device"])
 
 
 # --------------------------------------------------------------------- a round's batches
@@ -476,7 +511,7 @@ def _collect_round(batches: Iterator, publish: Callable[[], None], trackers: lis
             n_up.append(int(round(a.utd * frames)) if len(rbs[i]) >= a.batch_size else 0)
             stack.agents[i].noise.step(frames)
         for losses, ran in agents_replay_updates(rbs, update, n_up, a.batch_size, stack.in_keys,
-                                                 blocks=stack.fast_path):
+                                                 blocks=stack.fast_path, device=stack.device):
             stacked = torch.stack(losses).to(sums.device)  # (names, N)
             ran = ran.to(sums.device)
             sums = torch.where(ran, sums + stacked, sums)
@@ -492,14 +527,17 @@ def _collect_round(batches: Iterator, publish: Callable[[], None], trackers: lis
 
 
 def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_size: int, keys: tuple, *,
-                          blocks: bool = True) -> Iterator[tuple[tuple[torch.Tensor, ...], torch.Tensor]]:
+                          blocks: bool = True, device: torch.device | None = None,
+                          ) -> Iterator[tuple[tuple[torch.Tensor, ...], torch.Tensor]]:
     """Run each agent's ``n_updates[i]`` updates on batches its own buffer draws, all agents at once.
 
     Yields, per stacked update, the per-agent losses and the ``(names, N)`` mask of the losses each
     agent computed (update ``k`` holds the agents with more than ``k`` updates; the others get a
     zero batch and no step; within it, a phase an agent did not run, TD3's delayed actor, is
     masked too). With ``blocks`` and every buffer on TorchRL's ``RandomSampler``, each agent draws its
-    updates' indices as one block (``training.replay``), else one ``rb.sample`` per update.
+    updates' indices as one block (``training.replay``), else one ``rb.sample`` per update. The
+    batches are laid out on ``device`` (default: the storage's), the networks' (the buffers stay on
+    the CPU, as a separate run's, so a checkpoint's replay loads anywhere).
     """
     n_max = max(n_updates, default=0)
     if n_max == 0:
@@ -510,7 +548,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
         tensors = []
         for key in keys:
             like = next(iter(drawn.values())).get(key)
-            out = torch.zeros(n_max, n, batch_size, *like.shape[1:], dtype=like.dtype, device=like.device)
+            out = torch.zeros(n_max, n, batch_size, *like.shape[1:], dtype=like.dtype, device=device or like.device)
             for i, block in drawn.items():
                 out[:n_updates[i], i] = block.get(key).reshape(n_updates[i], batch_size, *like.shape[1:])
             tensors.append(out)
@@ -523,7 +561,7 @@ def agents_replay_updates(rbs: list, update, n_updates: Sequence[int], batch_siz
         tensors = []
         for key in keys:
             ref = like.get(key)
-            out = torch.zeros(n, batch_size, *ref.shape[1:], dtype=ref.dtype, device=ref.device)
+            out = torch.zeros(n, batch_size, *ref.shape[1:], dtype=ref.dtype, device=device or ref.device)
             for i, b in batches.items():
                 out[i] = b.get(key)
             tensors.append(out)
