@@ -114,6 +114,9 @@ class PolicyIO:
         if getattr(module, "obs_kind", None) is None:
             return cls()
         values = {field: getattr(module, attr) for attr, field in ATTRIBUTES.items() if hasattr(module, attr)}
+        k = values.get("obs_k")
+        if k is not None and (isinstance(k, bool) or float(k) != int(k)):  # int() would truncate 2.5 to 2
+            raise ConfigError(f"obs_k: the policy declares {k!r}, which is not a whole number of (y, u) pairs")
         io = cls(**{k: (str(v) if k.endswith("kind") else int(v) if k == "obs_k" else float(v))
                     for k, v in values.items()})
         declared = getattr(module, "obs_keys", None)
