@@ -65,19 +65,33 @@ def _composed_alone(override: str) -> dict[str, Any]:
     return _flat(OmegaConf.to_container(compose(config_name=None, overrides=[override]), resolve=False))
 
 
+def _inert(cfg: DictConfig, key: str) -> bool:
+    """Whether the run ignores ``key``: the noise keys of ``exploration.kind=none`` (``algo=sac``'s
+    default). A reading's noise settings on a run without noise change nothing, so they are no
+    conflict."""
+    return key.startswith("exploration.") and key != "exploration.kind" and cfg.exploration.get("kind") == "none"
+
+
 def check_reading_keeps_choices(cfg: DictConfig, config_name: str, choices: dict, task: list[str]) -> None:
-    """Refuse a group option of the command line whose keys the reading silently replaces.
+    """Refuse a group option whose keys the reading silently replaces.
 
     ``reading`` (and the train app's ``reading/train``) come after the other groups in the
     defaults list, so that a reading's keys replace the default options' (``agent.actor.head``,
-    ``reward.kind``, ...). A group chosen on the command line (``reward=discrete``) comes in the
-    same place, so the reading would replace what that choice sets as well: ``reward=discrete
-    reading=author_code`` would train ``reward.kind=hybrid_max``. **Decision:** a key the chosen
-    option sets differently from the group's default option, that the reading also sets, and
-    that the composed config no longer holds, is an error that names the key and the remedy (the
-    key on the command line, which Hydra applies after every group). Keys the choice leaves at the
-    default option's value (``reward=discrete`` does not change ``reward.max_flow``) take the
-    reading's value, as they would with the default option.
+    ``reward.kind``, ...). An option chosen instead of the default (``reward=discrete`` on the
+    command line, or an ``override /group:`` in a recipe's or an algorithm's defaults list) comes
+    in the same place, so the reading would replace what that choice sets as well:
+    ``reward=discrete reading=author_code`` would train ``reward.kind=hybrid_max``.
+
+    **Decision:** it is an error, naming the key and the remedy (the key on the command line,
+    which Hydra applies after every group), when a key
+
+    - is set by the chosen option differently from the group's default option,
+    - is also set by the reading,
+    - is not on the command line itself (a key given there is what the user asked for), and
+    - is not ignored by the run (:func:`_inert`).
+
+    Keys the choice leaves at the default option's value (``reward=discrete`` does not change
+    ``reward.max_flow``) take the reading's value, as they would with the default option.
 
     ``choices`` is Hydra's ``runtime.choices``, ``task`` its ``overrides.task``, of the run.
     """
@@ -86,35 +100,34 @@ def check_reading_keeps_choices(cfg: DictConfig, config_name: str, choices: dict
         return
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    parsed = OverridesParser.create().parse_overrides(list(task))
-    chosen = {o.key_or_group: o.value() for o in parsed
-              if not o.is_delete() and o.key_or_group in choices and isinstance(o.value(), str)}
-    chosen = {g: v for g, v in chosen.items() if not g.startswith(("reading", "hydra/"))}
-    if not chosen:
-        return
-    readings = [f"+reading={reading}"] + ([f"+reading/train={choices['reading/train']}"]
-                                          if choices.get("reading/train") else [])
-    set_by_reading: dict[str, Any] = {}
-    for override in readings:
-        set_by_reading.update(_composed_alone(override))
-    at_risk = {g: v for g, v in chosen.items() if any(k.startswith(g.replace("/", ".") + ".") for k in set_by_reading)}
-    if not at_risk:
+    readings = [f"reading={reading}"] + ([f"reading/train={choices['reading/train']}"]
+                                         if choices.get("reading/train") else [])
+    set_by_reading: dict[str, tuple[Any, str]] = {}  # key -> (value, the reading option that sets it)
+    for option in readings:
+        set_by_reading.update({k: (v, option) for k, v in _composed_alone("+" + option).items()})
+    packages = {k.split(".", 1)[0] for k in set_by_reading}
+    if not any(g.replace("/", ".").split(".", 1)[0] in packages for g in choices if not g.startswith("reading")):
         return
     defaults = compose(config_name=config_name, overrides=[], return_hydra_config=True).hydra.runtime.choices
+    chosen = {g: v for g, v in choices.items() if isinstance(v, str) and defaults.get(g) not in (None, v)
+              and not g.startswith(("reading", "hydra/"))}
+    given = {o.key_or_group for o in OverridesParser.create().parse_overrides(list(task))
+             if o.key_or_group not in choices}  # plain keys of the command line
     final = _flat(OmegaConf.to_container(cfg, resolve=False))
-    for group, option in sorted(at_risk.items()):
+    for group, option in sorted(chosen.items()):
         package = group.replace("/", ".")
-        if defaults.get(group) in (None, option):
+        if not any(k.startswith(package + ".") for k in set_by_reading):
             continue
         mine = _composed_alone(f"+{group}={option}")
         default = _composed_alone(f"+{group}={defaults[group]}")
         for key in sorted(k for k in mine if k.startswith(package + ".") and k in set_by_reading):
-            if mine[key] != default.get(key) and final.get(key) != mine[key]:
-                raise ConfigError(
-                    f"{group}={option} sets {key}={mine[key]}, but reading={reading} sets {key}="
-                    f"{set_by_reading[key]} after the groups, so the run would use {key}={final.get(key)}. "
-                    f"Pass the key on the command line too ({group}={option} {key}={mine[key]}): a key "
-                    "given there applies after every group.")
+            if mine[key] == default.get(key) or final.get(key) == mine[key] or key in given or _inert(cfg, key):
+                continue
+            value, source = set_by_reading[key]
+            raise ConfigError(
+                f"{group}={option} sets {key}={mine[key]}, but {source} sets {key}={value} after the "
+                f"groups, so the run would use {key}={final.get(key)}. Pass the key on the command line "
+                f"too ({group}={option} {key}={mine[key]}): a key given there applies after every group.")
 
 
 def check_app_reading(cfg: DictConfig) -> None:

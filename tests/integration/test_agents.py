@@ -394,11 +394,10 @@ def test_an_agents_streams_on_the_cpu_are_its_separate_runs_one_global_stream():
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 def test_an_agents_streams_on_cuda_draw_replay_on_the_cpu_and_the_rest_on_the_device():
     torch.manual_seed(7)
-    cpu_next = torch.rand(3)
     streams = AgentStreams.after_build(7, torch.device("cuda"))
     assert streams.replay.device.type == "cpu" and streams.draws.device.type == "cuda"
-    torch.manual_seed(7)
-    assert torch.equal(torch.rand(3, generator=streams.replay), cpu_next)  # set from the state seeded above
+    torch.manual_seed(7)  # the separate run's global RNGs, as seeded: the CPU's and the device's
+    assert torch.equal(torch.rand(3, generator=streams.replay), torch.rand(3))
     assert torch.equal(torch.rand(3, generator=streams.draws, device="cuda"), torch.rand(3, device="cuda"))
     state = streams.state()
     assert set(state) == {"torch", "torch_device"}

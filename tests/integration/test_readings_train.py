@@ -263,10 +263,12 @@ def _checked(overrides: list[str], config_name: str = "train"):
 @pytest.mark.parametrize(("overrides", "message"), [
     # conf/reward/discrete.yaml sets kind: discrete; reading/train/author_code.yaml sets kind: hybrid_max
     (["reading=author_code", "reward=discrete"],
-     "reward=discrete sets reward.kind=discrete, but reading=author_code sets reward.kind=hybrid_max"),
-    # conf/exploration/none.yaml sets sigma_pct: 0.0; the toolbox's default the reading sets is 0.3
-    (["reading=author_code", "exploration=none"],
-     "exploration=none sets exploration.sigma_pct=0.0, but reading=author_code sets exploration.sigma_pct=0.3"),
+     "reward=discrete sets reward.kind=discrete, but reading/train=author_code sets reward.kind=hybrid_max"),
+    # the train app's side of the reading alone, on the paper's: the same option sets it
+    (["reading=paper_text", "reading/train=author_code", "reward=discrete"],
+     "reward=discrete sets reward.kind=discrete, but reading/train=author_code sets reward.kind=hybrid_max"),
+    # conf/reward/continuous.yaml sets kind: continuous and the continuous reward's scale keys
+    (["reading=author_code", "reward=continuous", "seed=3"], "reward=continuous sets reward.kind=continuous"),
 ])
 def test_a_group_choice_the_reading_would_replace_is_refused_with_its_remedy(overrides, message):
     with pytest.raises(ConfigError, match="Pass the key on the command line too") as err:
@@ -279,6 +281,14 @@ def test_a_group_choice_the_reading_keeps_or_a_key_restores_composes_as_asked():
     cfg = _checked(["reading=author_code", "reward=discrete", "reward.kind=discrete"])
     assert (cfg.reward.kind, cfg.reward.name, cfg.reward.max_flow, cfg.reward.stop_at_min) == (
         "discrete", "discrete", 120.0, False)  # the author's stop (item 4) on the chosen reward
+    # a key given on the command line is what the user asked for, even where it is neither
+    cfg = _checked(["reading=author_code", "reward=discrete", "reward.kind=continuous"])
+    assert (cfg.reward.kind, cfg.reward.name) == ("continuous", "discrete")
+    # algo=sac chooses exploration=none through its defaults list: the reading's noise keys change
+    # nothing on a run without noise, so that choice is not refused, nor the same one made explicit
+    for over in (["algo=sac"], ["algo=sac", "exploration=none"]):
+        cfg = _checked(["reading=author_code", *over])
+        assert (cfg.exploration.kind, cfg.exploration.sigma_pct) == ("none", 0.3)
     # item 4 alone sets only the stop, which reward=discrete leaves at the default option's 200
     cfg = _checked(["reading=author_stop", "reward=discrete"])
     assert (cfg.reward.kind, cfg.reward.max_flow, cfg.reward.stop_at_min) == ("discrete", 120.0, False)

@@ -428,7 +428,8 @@ def test_a_policy_file_with_an_unknown_or_inconsistent_declaration_is_refused(tm
                            ({"action_kind": "jerk"}, r"action.kind must be one of"),
                            ({"obs_keys": ["y", "e", "x"]}, r"obs_keys: the policy declares \['y', 'e', 'x'\]"),
                            # int() would read 2.5 as 2 pairs, a policy of 7 inputs that was not declared
-                           ({"obs_kind": "history", "obs_k": 2.5}, r"obs_k: the policy declares 2.5, which is not a whole")]:
+                           ({"obs_kind": "history", "obs_k": 2.5}, r"obs_k: the policy declares 2.5, which is not a whole"),
+                           ({"obs_kind": "history", "obs_k": float("inf")}, r"obs_k: the policy declares inf, which")]:
         bad = tmp_path / f"bad_{len(message)}.pt"
         torch.jit.save(torch.jit.script(Renamed(**attrs)), str(bad))
         with pytest.raises(PolicyError, match=rf"policy: {bad} declares an observation or action .*{message}"):

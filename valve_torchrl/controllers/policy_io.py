@@ -20,6 +20,7 @@ package's module layout, and the registries (``OBSERVATIONS``, ``ACTIONS``) map 
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -115,7 +116,8 @@ class PolicyIO:
             return cls()
         values = {field: getattr(module, attr) for attr, field in ATTRIBUTES.items() if hasattr(module, attr)}
         k = values.get("obs_k")
-        if k is not None and (isinstance(k, bool) or float(k) != int(k)):  # int() would truncate 2.5 to 2
+        if k is not None and (isinstance(k, bool) or not math.isfinite(float(k)) or float(k) != int(k)):
+            # int() would truncate 2.5 to 2 pairs, and raise a bare error on nan or inf
             raise ConfigError(f"obs_k: the policy declares {k!r}, which is not a whole number of (y, u) pairs")
         io = cls(**{k: (str(v) if k.endswith("kind") else int(v) if k == "obs_k" else float(v))
                     for k, v in values.items()})

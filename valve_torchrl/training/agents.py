@@ -318,6 +318,9 @@ def train_agents_stage(
         torch.manual_seed(seed)  # networks, noise and replay draws, as in the separate run
         agents.append(make_agent(c.agent, c.exploration, action_spec, fast_path=fast, algo=c.algo, obs_dim=io.width))
         streams.append(AgentStreams.after_build(seed, device))
+        if device.type != "cpu":  # before any restore: Adam's load_state_dict puts its state on the parameters' device
+            for module in (agents[-1].loss, agents[-1].actor, agents[-1].noise, *agents[-1].networks.values()):
+                module.to(device)
     keeps = [make_keep_rule(c) for c in cfgs]
     rbs = [make_replay_buffer(c.agent.buffer_size, c.agent.sampler) for c in cfgs]
     for rb, stream in zip(rbs, streams, strict=True):
@@ -343,10 +346,6 @@ def train_agents_stage(
     if all(finished):
         return [_already_finished(st, s, a, action_spec, d, kp, f)
                 for st, s, a, d, kp, f in zip(stages, states, agents, out_dirs, keeps, faces, strict=True)]
-    if device.type != "cpu":
-        for agent in agents:
-            for module in (agent.loss, agent.actor, agent.noise, *agent.networks.values()):
-                module.to(device)
     stack = stack_agents(agents, matmul)
     if len({c.agent.gamma for c in cfgs}) > 1:
         stack.set_value_estimator("gamma", [c.agent.gamma for c in cfgs])
