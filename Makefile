@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 2
 .DEFAULT_GOAL := help
 .PHONY: help venv test test-all lint bench clean train curriculum sweeps tune tune-accept \
         reproduce reproduce-quick reproduce-seeds reproduce-train reproduce-eval reproduce-stability \
-        reproduce-frontier reproduce-report reproduce-seeds-frontier studies
+        reproduce-frontier reproduce-report reproduce-seeds-frontier reproduce-seeds-policy studies
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
@@ -163,13 +163,19 @@ reproduce-seeds: $(STAMP) ## Both arms x 5 seeds: train, evaluate, stability, th
 	  $(QUIET) $(TRAIN_ARGS) hydra.sweep.dir=$(SEEDS_DIR)/train
 	$(call seeds_eval,pid,controllers=[pid])
 	set -o pipefail; $(BIN)/python -m valve_torchrl.reporting.results training-runs $(SEEDS_DIR)/train | \
-	while IFS=$$'\t' read -r name dir; do \
-	  { $(call seeds_eval,$$name,controllers=[ddpg] policy=$$dir/policy.pt); } </dev/null || exit 1; \
-	  test -f $(SEEDS_DIR)/stability/$$name/stability.json || $(BIN)/python -m valve_torchrl.stability \
-	    policy=$$dir/policy.pt hydra.run.dir=$(SEEDS_DIR)/stability/$$name </dev/null || exit 1; \
-	done
+	  tr '\t' ' ' | xargs -r -P $(SEEDS_POST_JOBS) -L 1 sh -c \
+	  '$(MAKE) --no-print-directory reproduce-seeds-policy SEEDS_RUN_NAME="$$1" SEEDS_RUN_DIR="$$2"' _
 	$(MAKE) reproduce-seeds-frontier
 	$(BIN)/python -m valve_torchrl.report seeds_dir=$(SEEDS_DIR) reproduce_dir=null
+
+# One training run's evaluations and stability (SEEDS_RUN_NAME, SEEDS_RUN_DIR), what is missing of
+# them; reproduce-seeds runs SEEDS_POST_JOBS of these side by side (each is one process at a time,
+# mostly its start-up: about 18 s a policy here).
+SEEDS_POST_JOBS ?= 2
+reproduce-seeds-policy: $(STAMP)
+	$(call seeds_eval,$(SEEDS_RUN_NAME),controllers=[ddpg] policy=$(SEEDS_RUN_DIR)/policy.pt)
+	test -f $(SEEDS_DIR)/stability/$(SEEDS_RUN_NAME)/stability.json || $(BIN)/python -m valve_torchrl.stability \
+	  policy=$(SEEDS_RUN_DIR)/policy.pt hydra.run.dir=$(SEEDS_DIR)/stability/$(SEEDS_RUN_NAME)
 
 # Every seed's policy on the tracking-wear front of SEEDS_EXPERIMENTS (one marker per arm; the
 # aggregate's distance to the front reads the fronts): one frontier multirun into
