@@ -10,7 +10,7 @@ export OMP_NUM_THREADS ?= 2
 .DEFAULT_GOAL := help
 .PHONY: help venv test test-all lint bench clean train curriculum sweeps tune tune-accept \
         reproduce reproduce-quick reproduce-seeds reproduce-train reproduce-eval reproduce-stability \
-        reproduce-frontier reproduce-report reproduce-seeds-frontier reproduce-seeds-policy studies
+        reproduce-frontier reproduce-report reproduce-seeds-frontier reproduce-seeds-policy studies study-eval-one
 
 # The reproduce pipeline: each step is its own target and writes under $(REPRO); a finished step
 # is not run again (make's own file targets), and no step overwrites another run's results.
@@ -210,8 +210,8 @@ STUDY_SWEEPS_reading := reading_author reading_ablation
 # screen that no sweep file spans: `make study-wear BUDGET=0.2` trains the whole study as the README
 # reports it (README "Studies", issue 15). The reading study's item 8 (the author's schedule, one
 # env and one update a step: about 1.4 h a seed at the full budget), 3 seeds at the study's BUDGET,
-# and the whole author_code reading (all eight items, the schedule included) graded at the full
-# budget, 5 seeds as one process (batched: the schedule's one-sample updates are the cost).
+# and the whole author_code reading (all eight items, the schedule included) graded at the study's
+# BUDGET, 5 seeds as one process (batched: the schedule's one-sample updates are the cost).
 define STUDY_RUNS_wear
 wear_confirm_full 1.0 sweep=wear_obs obs=history,valve_position seed=0 train.agents=5
 wear_residual_full 1.0 sweep=wear_confirm_residual seed=0 train.agents=5
@@ -225,7 +225,7 @@ endef
 export STUDY_RUNS_wear
 define STUDY_RUNS_reading
 reading_ablation_schedule - sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
-reading_author_code_full 1.0 reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
+reading_author_code_full - reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
 endef
 export STUDY_RUNS_reading
 STUDY_ROOT ?= runs
@@ -265,11 +265,15 @@ study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): tr
 	$(STUDY_TIMED) aggregate -- $(MAKE) --no-print-directory study-report-$*
 
 study-eval-%: $(STAMP) ## Study step 2: every finished policy (and the PID) on STUDY_EXPERIMENTS, per valve model
-	set -o pipefail; set -f; $(STUDY_RESULTS) study-evaluations $(STUDY_DIR) | \
-	while IFS=$$'\t' read -r dir overrides; do \
-	  $(BIN)/python -m valve_torchrl.evaluate -m experiment=$(STUDY_EXPERIMENTS) $$overrides figures=false resume=true \
-	    $(STUDY_EVAL_ARGS) hydra.sweep.dir=$$dir 'hydra.sweep.subdir=$${experiment}' </dev/null || exit 1; \
-	done
+	set -o pipefail; $(STUDY_RESULTS) study-evaluations $(STUDY_DIR) | tr '\t' '\n' | \
+	  xargs -r -d '\n' -n 2 -P $(STUDY_JOBS) sh -c \
+	  '$(MAKE) --no-print-directory study-eval-one STUDY_EVAL_DIR="$$1" STUDY_EVAL_OVERRIDES="$$2"' _
+
+# One evaluation a study lacks (STUDY_EVAL_DIR, STUDY_EVAL_OVERRIDES: a line of study-evaluations);
+# study-eval-X runs STUDY_JOBS of them side by side (each one process, about 8 s, mostly start-up).
+study-eval-one: $(STAMP)
+	set -f; $(BIN)/python -m valve_torchrl.evaluate -m experiment=$(STUDY_EXPERIMENTS) $(STUDY_EVAL_OVERRIDES) \
+	  figures=false resume=true $(STUDY_EVAL_ARGS) hydra.sweep.dir=$(STUDY_EVAL_DIR) 'hydra.sweep.subdir=$${experiment}'
 
 study-frontier-%: $(STAMP) ## Study step 3 (after study-eval-X): the PI front of each experiment once per valve model (reused from FRONT_FROM where equal)
 	set -o pipefail; set -f; $(STUDY_RESULTS) study-valves $(STUDY_DIR) | \

@@ -114,7 +114,8 @@ def test_study_pipeline_trains_evaluates_both_valves_and_aggregates(tmp_path):
     """``make study-reading`` on one sweep and one seed at a tiny budget: the author's unclipped valve
     is evaluated on itself and clipped, one front per valve model, and the aggregate reads it all."""
     root = tmp_path / "studies"
-    args = [f"STUDY_ROOT={root}", "STUDY_SWEEPS_reading=reading_author", "BUDGET=0.002", "STUDY_JOBS=1",
+    args = [f"STUDY_ROOT={root}", "STUDY_SWEEPS_reading=reading_author", "STUDY_RUNS_reading=", "BUDGET=0.002",
+            "STUDY_JOBS=2",  # the evaluations two at a time (study-eval-one); the training is one job
             "STUDY_EVAL_ARGS=sim.duration=200", f"FRONT_FROM={tmp_path / 'none'}",
             "TRAIN_ARGS=seed=0 agent.compile=false env.num_envs=10 logger=none", TINY_FRONTIER]
     make("study-reading", tmp_path, *args, timeout=1800)
