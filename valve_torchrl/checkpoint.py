@@ -7,7 +7,8 @@ It holds plain containers of tensors and numbers only, so it loads with
 - ``optim``: the Adam state (moments, step counts), ``exploration``: the noise module's state
   (its ``eps`` multiplier, i.e. the decayed sigma);
 - ``replay``: the replay buffer's transitions (a fresh stage ignores them unless told to carry);
-- ``rng``: the global torch RNG and the env's private generator;
+- ``rng``: the global torch RNG (``torch``) and the env's private generator (``env``); an agent of
+  ``train.agents`` on CUDA also has ``torch_device``, its device stream (``training.agents.AgentStreams``);
 - ``counters``: episodes, frames, updates, rounds, wall time, and the per-episode returns;
 - ``signature``: spec and network shapes, checked before anything is loaded;
 - ``config``: the resolved config of the run.
