@@ -267,13 +267,16 @@ study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): tr
 study-eval-%: $(STAMP) ## Study step 2: every finished policy (and the PID) on STUDY_EXPERIMENTS, per valve model
 	set -o pipefail; $(STUDY_RESULTS) study-evaluations $(STUDY_DIR) | tr '\t' '\n' | \
 	  xargs -r -d '\n' -n 2 -P $(STUDY_JOBS) sh -c \
-	  '$(MAKE) --no-print-directory study-eval-one STUDY_EVAL_DIR="$$1" STUDY_EVAL_OVERRIDES="$$2"' _
+	  'STUDY_EVAL_DIR="$$1" STUDY_EVAL_OVERRIDES="$$2" $(MAKE) --no-print-directory study-eval-one' _
 
-# One evaluation a study lacks (STUDY_EVAL_DIR, STUDY_EVAL_OVERRIDES: a line of study-evaluations);
-# study-eval-X runs STUDY_JOBS of them side by side (each one process, about 8 s, mostly start-up).
+# One evaluation a study lacks (environment STUDY_EVAL_DIR, STUDY_EVAL_OVERRIDES: a line of
+# study-evaluations); study-eval-X runs STUDY_JOBS of them side by side (each one process, about 8 s,
+# mostly start-up). The overrides are the shell's variable, split into words as the line was
+# written (set -f: no globbing of [ddpg]), never expanded by make or reparsed by the shell.
+export STUDY_EVAL_DIR STUDY_EVAL_OVERRIDES
 study-eval-one: $(STAMP)
-	set -f; $(BIN)/python -m valve_torchrl.evaluate -m experiment=$(STUDY_EXPERIMENTS) $(STUDY_EVAL_OVERRIDES) \
-	  figures=false resume=true $(STUDY_EVAL_ARGS) hydra.sweep.dir=$(STUDY_EVAL_DIR) 'hydra.sweep.subdir=$${experiment}'
+	set -f; $(BIN)/python -m valve_torchrl.evaluate -m experiment=$(STUDY_EXPERIMENTS) $$STUDY_EVAL_OVERRIDES \
+	  figures=false resume=true $(STUDY_EVAL_ARGS) hydra.sweep.dir="$$STUDY_EVAL_DIR" 'hydra.sweep.subdir=$${experiment}'
 
 study-frontier-%: $(STAMP) ## Study step 3 (after study-eval-X): the PI front of each experiment once per valve model (reused from FRONT_FROM where equal)
 	set -o pipefail; set -f; $(STUDY_RESULTS) study-valves $(STUDY_DIR) | \
