@@ -28,6 +28,7 @@ from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from valve_torchrl.config import ConfigError, ReportConfig, StabilityConfig, TrainConfig
+from valve_torchrl.config.compare import flatten
 from valve_torchrl.controllers import controller_config
 from valve_torchrl.evaluation import EvaluationCase, EvaluationPlan
 from valve_torchrl.frontier_evaluation import FrontierPlan
@@ -50,19 +51,9 @@ def load_option(group: str, name: str, key: str) -> DictConfig:
     return OmegaConf.select(composed, group.replace("/", "."))
 
 
-def _flat(node, prefix: str = "") -> dict[str, Any]:
-    """``{dotted key: value}`` of a config's leaves, unresolved (lists are leaves)."""
-    if not isinstance(node, dict):
-        return {prefix: node}
-    out: dict[str, Any] = {}
-    for key, value in node.items():
-        out.update(_flat(value, f"{prefix}.{key}" if prefix else str(key)))
-    return out
-
-
 def _composed_alone(override: str) -> dict[str, Any]:
     """The flat, unresolved config of one ``+group=option`` composed on an empty primary config."""
-    return _flat(OmegaConf.to_container(compose(config_name=None, overrides=[override]), resolve=False))
+    return flatten(OmegaConf.to_container(compose(config_name=None, overrides=[override]), resolve=False))
 
 
 def _inert(cfg: DictConfig, key: str) -> bool:
@@ -105,15 +96,12 @@ def check_reading_keeps_choices(cfg: DictConfig, config_name: str, choices: dict
     set_by_reading: dict[str, tuple[Any, str]] = {}  # key -> (value, the reading option that sets it)
     for option in readings:
         set_by_reading.update({k: (v, option) for k, v in _composed_alone("+" + option).items()})
-    packages = {k.split(".", 1)[0] for k in set_by_reading}
-    if not any(g.replace("/", ".").split(".", 1)[0] in packages for g in choices if not g.startswith("reading")):
-        return
     defaults = compose(config_name=config_name, overrides=[], return_hydra_config=True).hydra.runtime.choices
     chosen = {g: v for g, v in choices.items() if isinstance(v, str) and defaults.get(g) not in (None, v)
               and not g.startswith(("reading", "hydra/"))}
     given = {o.key_or_group for o in OverridesParser.create().parse_overrides(list(task))
              if o.key_or_group not in choices}  # plain keys of the command line
-    final = _flat(OmegaConf.to_container(cfg, resolve=False))
+    final = flatten(OmegaConf.to_container(cfg, resolve=False))
     for group, option in sorted(chosen.items()):
         package = group.replace("/", ".")
         if not any(k.startswith(package + ".") for k in set_by_reading):

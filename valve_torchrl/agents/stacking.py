@@ -497,7 +497,7 @@ class _FastSteps(_Steps):
         self.stacked_sources = [s.data for _, s in stack.pairs]
         self.all_agents = tuple(range(n))
         self.calls: dict[tuple, tuple] = {}  # per (agents, groups): the fused Adam calls' lists
-        device = stack.groups[0][0][0].device
+        device = stack.device
         self.max_norm = torch.tensor(self.grad_clip, device=device).view(n, 1)  # (N, 1), per agent
         self.one_clip = len(set(self.grad_clip)) == 1
         # Every agent's Adam step counts, per group one row per agent: each agent's ``state["step"]``
