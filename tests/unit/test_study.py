@@ -354,6 +354,15 @@ def test_findings_rows_of_the_studies(study):
     assert (row.key, row.verdict) == ("author_expt1_picture", "reproduced")
     assert f"`{C}` (unclipped, 1 seeds, budget 0.2): reproduced, 1/1 seeds" in row.evidence
     assert "paper_text (the report's DDPG): settling_time_s 1998, overshoot_pct 5.7" in row.evidence
+    # The whole author_code reading (the schedule included) is the author's MDP too, not a single
+    # item; an author_* reading of one item is listed with the seeds that meet the picture.
+    whole, single = "reading_author_code_full: curriculum=graded reading=author_code", "ablation: reading=author_valve"
+    both = {**agg, "arms": {**agg["arms"], whole: {**agg["arms"][C], "reading": "author_code"},
+                            single: {**agg["arms"][C], "reading": "author_valve"},
+                            "other: obs=paper": {**agg["arms"][A], "reading": None}}}
+    (row,) = S.study_findings({"study-reading": both}, reference)
+    assert f"`{whole}` (unclipped, 1 seeds, budget 0.2): reproduced, 1/1 seeds" in row.evidence
+    assert f"single items, seeds meeting the picture: `{single}` 1/1;" in row.evidence
     wear = {**agg, "arms": {k: v for k, v in agg["arms"].items() if k != C},
             "ranking": [r for r in agg["ranking"] if r["arm"] != C]}
     (row,) = S.study_findings({"study-wear": wear})

@@ -305,8 +305,10 @@ def _ranking(arms: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 # ---------------------------------------------------------------- findings rows
-#: The reading of issue 14's study whose arms are "the author's MDP" (every item but the schedule).
-AUTHOR_READING = "author_code_rounds"
+#: The readings of issue 14's study whose arms are "the author's MDP": every item of the author's
+#: code (``author_code``, its schedule included) and every item but the schedule
+#: (``author_code_rounds``). Any other ``author_*`` reading is one item alone on paper_text.
+AUTHOR_READINGS = ("author_code", "author_code_rounds")
 
 
 def _parts_words(v: Mapping[str, Any]) -> str:
@@ -346,7 +348,7 @@ def study_findings(studies: Mapping[str, Mapping[str, Any]],
     Returns
     -------
     list of Finding
-        ``author_expt1_picture`` per arm of the author's MDP (reading ``author_code_rounds``),
+        ``author_expt1_picture`` per arm of the author's MDP (``AUTHOR_READINGS``),
         with each single-item arm that meets the picture named; ``wear_goal`` for the study that
         ranks its arms by the front, its best arm's goal. Verdicts: ``reproduced`` when the median
         over seeds meets every part, ``mixed`` when some seed does, ``not reproduced`` otherwise.
@@ -356,7 +358,7 @@ def study_findings(studies: Mapping[str, Mapping[str, Any]],
     rows = []
     for name, agg in studies.items():
         arms = agg.get("arms") or {}
-        author = {a: v for a, v in arms.items() if v.get("reading") == AUTHOR_READING}
+        author = {a: v for a, v in arms.items() if v.get("reading") in AUTHOR_READINGS}
         if author:
             ev = []
             for arm, a in author.items():  # on its own valve (the aggregate has the clipped one too)
@@ -365,8 +367,8 @@ def study_findings(studies: Mapping[str, Mapping[str, Any]],
                           f"{_verdict_word(v['picture'])}, {v['picture']['seeds_all']}/{a['n']} seeds; "
                           f"{_parts_words(v['picture'])}")
             singles = [f"`{arm}` {a['valves'][a['own_valve']]['picture']['seeds_all']}/{a['n']}"
-                       for arm, a in arms.items() if a.get("reading", "").startswith("author_")
-                       and a.get("reading") != AUTHOR_READING]
+                       for arm, a in arms.items() if (a.get("reading") or "").startswith("author_")
+                       and a.get("reading") not in AUTHOR_READINGS]
             if singles:
                 ev.append("single items, seeds meeting the picture: " + ", ".join(singles))
             own = [a["valves"][a["own_valve"]]["picture"] for a in author.values()]
