@@ -210,8 +210,8 @@ STUDY_SWEEPS_reading := reading_author reading_ablation
 # screen that no sweep file spans: `make study-wear BUDGET=0.2` trains the whole study as the README
 # reports it (README "Studies", issue 15). The reading study's item 8 (the author's schedule, one
 # env and one update a step: about 1.4 h a seed at the full budget), 3 seeds at the study's BUDGET,
-# and the whole author_code reading (all eight items, the schedule included) graded at the study's
-# BUDGET, 5 seeds as one process (batched: the schedule's one-sample updates are the cost).
+# and the whole author_code reading (all eight items, the schedule included), graded and direct, at
+# the study's BUDGET, 5 seeds as one process each (batched: the schedule's one-sample updates are the cost).
 define STUDY_RUNS_wear
 wear_confirm_full 1.0 sweep=wear_obs obs=history,valve_position seed=0 train.agents=5
 wear_residual_full 1.0 sweep=wear_confirm_residual seed=0 train.agents=5
@@ -226,6 +226,7 @@ export STUDY_RUNS_wear
 define STUDY_RUNS_reading
 reading_ablation_schedule - sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
 reading_author_code_full - reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
+reading_author_code_direct_full - reading=author_code curriculum=direct seed=0 train.agents=5 train.agents_matmul=batched
 endef
 export STUDY_RUNS_reading
 STUDY_ROOT ?= runs
