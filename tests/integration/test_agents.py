@@ -277,6 +277,11 @@ def test_a_killed_run_resumes_every_agent_to_the_uninterrupted_result(app_cfg, t
     run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
     for d in ("0_seed:0", "1_seed:1"):
         assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
+    # Resumed again once finished, nothing is rewritten: the listing (its wall time) and each record
+    records = sorted((tmp_path / "killed").glob("*/training.json")) + [tmp_path / "killed" / "agents.json"]
+    kept = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in records}
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in records} == kept
     # A single-agent resume of one agent's directory reads it as its own run: finished, unchanged
     before = (tmp_path / "killed" / "1_seed:1" / "metrics.csv").read_bytes()
     run_training(app_cfg("train", [*TINY, "seed=1", "resume=true"]), tmp_path / "killed" / "1_seed:1")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import time
 from pathlib import Path
 
 import pytest
@@ -101,6 +102,29 @@ def test_raising_the_budget_on_resume_trains_on_to_it(app_cfg, tmp_path, caplog)
     same_params(tmp_path / "whole" / "checkpoint.pt", tmp_path / "raised" / "checkpoint.pt")
     assert rows(tmp_path / "whole" / "metrics.csv") == rows(tmp_path / "raised" / "metrics.csv")
     assert scalars(tmp_path / "whole") == scalars(tmp_path / "raised")  # no scalar row twice, none lost
+
+
+def test_a_finished_run_resumed_again_keeps_its_record_and_policy(app_cfg, tmp_path):
+    """Its ``training.json`` stays as written: its ``wall_s`` is the time that trained it, not the
+    resume's few seconds (which once overwrote it: the studies' "training s" read 4 s for 15 min)."""
+    run_training(app_cfg("train", TWO), tmp_path)
+    kept = {name: (tmp_path / name).read_bytes() for name in ("training.json", "policy.pt")}
+    stamps = {name: (tmp_path / name).stat().st_mtime_ns for name in kept}
+    summary = run_training(app_cfg("train", [*TWO, "resume=true"]), tmp_path)
+    assert {name: (tmp_path / name).read_bytes() for name in kept} == kept
+    assert {name: (tmp_path / name).stat().st_mtime_ns for name in kept} == stamps
+    assert summary == json.loads(kept["training.json"])
+
+
+def test_a_raised_budget_adds_its_time_to_the_runs_wall_time(app_cfg, tmp_path):
+    run_training(app_cfg("train", [*TINY, "train.episodes=20"]), tmp_path)
+    first = json.loads((tmp_path / "training.json").read_text())["wall_s"]
+    t0 = time.perf_counter()
+    summary = run_training(app_cfg("train", [*TINY, "train.episodes=30", "resume=true"]), tmp_path)
+    elapsed = time.perf_counter() - t0
+    # the first process's time plus this one's (which alone is at most the call's elapsed time)
+    assert elapsed < summary["wall_s"] <= first + elapsed
+    assert json.loads((tmp_path / "training.json").read_text())["wall_s"] == summary["wall_s"]
 
 
 def test_a_budget_below_what_an_unfinished_stage_trained_is_refused(app_cfg, tmp_path):

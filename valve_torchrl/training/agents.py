@@ -48,6 +48,7 @@ seeds study finds the N runs, not N + 1.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import statistics
@@ -80,6 +81,7 @@ from valve_torchrl.training.curriculum import (
     CurvesPlotter,
     _started,
     finish_run,
+    finished_record,
     new_summary,
     plan_stages,
     stage_dir_of,
@@ -198,12 +200,20 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         for summary, st, res in zip(summaries, stage_k, results, strict=True):
             summary["stages"].append(stage_summary(st, res))
         prev = [d / "checkpoint.pt" for d in dirs_k]
+    # A finished run resumed again trained nothing: its agents' records and its listing stay as written
+    prior = json.loads((out_dir / AGENTS_FILE).read_text())
+    unchanged = typed.resume and prior.get("finished") and all(
+        finished_record(d, summary) is not None for d, summary in zip(dirs, summaries, strict=True))
     done = [finish_run(d, run.plan.cfg, s, summary, t0, plot_curves)
             for d, run, s, summary in zip(dirs, runs, stages, summaries, strict=True)]
-    wall = time.perf_counter() - t0
-    for entry, d in zip(listing["agents"], done, strict=True):
-        entry.update(objective=d["objective"]["value"], final_return=d["final_return"])
-    atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": True, "wall_s": wall})
+    if unchanged:
+        wall = prior["wall_s"]
+    else:
+        # this process's time, plus the earlier one's when a raised budget trained a finished run on
+        wall = (prior.get("wall_s", 0.0) if typed.resume and prior.get("finished") else 0.0) + time.perf_counter() - t0
+        for entry, d in zip(listing["agents"], done, strict=True):
+            entry.update(objective=d["objective"]["value"], final_return=d["final_return"])
+        atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": True, "wall_s": wall})
     objectives = [d["objective"]["value"] for d in done]
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 

@@ -24,6 +24,7 @@ every stage.
 from __future__ import annotations
 
 import importlib
+import json
 import logging
 import math
 import time
@@ -40,7 +41,7 @@ from valve_torchrl.config import ConfigError, TrainConfig, validate_train
 from valve_torchrl.controllers.policy_io import policy_io
 from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS, check_action_map
 from valve_torchrl.envs.rewards import REWARDS
-from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh
+from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh, jsonable
 from valve_torchrl.training.keep import KEEP_RULES
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
@@ -183,6 +184,11 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
     and draws them.
     """
     single = typed.curriculum.stages is None
+    previous = finished_record(out_dir, summary) if typed.resume else None
+    if previous is not None:  # a finished run resumed again: it trained nothing, its record stays
+        if not single:
+            _publish_policy(out_dir / "stages" / stages[-1].name / "policy.pt", out_dir / "policy.pt")
+        return previous
     if not single and plot_curves is not None:
         plot_curves([out_dir / "stages" / s.name / "metrics.csv" for s in stages],
                              out_dir / "learning_curves.png", f"{typed.curriculum.name}, seed {typed.seed}")
@@ -191,12 +197,35 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
     # fixed validation step of the last stage's plant
     summary["objective"] = {"name": "validation_iae", "value": last["validation"]["iae"]}
     summary["final_return"] = last["final_return"]
-    summary["wall_s"] = time.perf_counter() - t0
+    # This process's time, plus the earlier process's when a raised budget trained a finished run on
+    earlier = (_read_record(out_dir) or {}).get("wall_s", 0.0) if typed.resume else 0.0
+    summary["wall_s"] = earlier + time.perf_counter() - t0
     summary["stage_wall_s"] = sum(s["wall_s"] for s in summary["stages"])
     atomic_write_json(out_dir / "training.json", summary)
     if not single:
         _publish_policy(out_dir / "stages" / stages[-1].name / "policy.pt", out_dir / "policy.pt")
     return summary
+
+
+def _read_record(out_dir: Path) -> dict[str, Any] | None:
+    """``out_dir``'s ``training.json``, or None when it has none (yet)."""
+    path = Path(out_dir) / "training.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def finished_record(out_dir: Path, summary: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``training.json`` of a finished run that this resume trained nothing more of, else None.
+
+    A resume of a finished run goes through every stage and finds each finished: its stage entries
+    are the record's, as JSON writes them (a float reads back as written, a NaN as null). Its record
+    then stays as written: its ``wall_s`` is the time that trained it, not this call's few seconds
+    (which once overwrote it, and the studies' "training s" with it).
+    """
+    record = _read_record(out_dir)
+    if record is None or "objective" not in record:
+        return None
+    same = json.dumps(record["stages"], sort_keys=True) == json.dumps(jsonable(summary["stages"]), sort_keys=True)
+    return record if same else None
 
 
 def _publish_policy(final: Path, top: Path) -> None:
