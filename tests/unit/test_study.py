@@ -225,6 +225,9 @@ def test_trace_facts_count_the_last_500_s_by_hand():
 
 # ------------------------------------------------------------------------ aggregate
 def test_medians_fronts_and_the_goal_by_hand(study):
+    # Seed 2 was killed and resumed: its last process took 3 s, its stages 120 s in all (the time read)
+    (record,) = study.glob("train/wear_confirm/*seed:2/training.json")
+    record.write_text(json.dumps({**json.loads(record.read_text()), "wall_s": 3.0, "stage_wall_s": 120.0}))
     agg = S.study_aggregate(L.load_study(study))
     assert list(agg["arms"]) == sorted([A, B, C])
     a = agg["arms"][A]

@@ -220,7 +220,7 @@ def study_aggregate(study: Mapping[str, Any]) -> dict[str, Any]:
     -------
     dict
         ``arms``: ``{arm: {"seeds", "n", "own_valve", "reading", "budget_scale", "curriculum",
-        "train_wall_s" (quartiles of training.json's wall time, s), "runs": [{"name", "seed"}], "valves": {valve: {"experiments": {experiment: {"metrics":
+        "train_wall_s" (quartiles of the training time, s: training.json's stage_wall_s, every process's), "runs": [{"name", "seed"}], "valves": {valve: {"experiments": {experiment: {"metrics":
         {metric: quartiles}, "front": {"iae_ratio": quartiles, "travel_ratio": quartiles,
         "beyond": {"count", "n"}, "not_placed": [...]}, "points": [{"name", "seed", "iae",
         "valve_travel"}]}}, "terminations": {"count", "n", "names"}, "goal": verdict,

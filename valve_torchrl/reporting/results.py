@@ -541,7 +541,10 @@ def load_study(study_dir: str | Path, experiments: Sequence[str] = study_analysi
         for valve in study_valves_of(cfg):
             valves[valve] = True
             evals[valve] = metrics(study_eval_dir(study_dir, run.rel, valve), RL, trace=True)
-        wall = (read_json(run.run_dir / "training.json") or {}).get("wall_s")
+        # The stages' own clocks (carried in their checkpoints): every process's time, across kills
+        # and resumes; wall_s is the last process's. Older records without it: their wall_s.
+        record = read_json(run.run_dir / "training.json") or {}
+        wall = record.get("stage_wall_s", record.get("wall_s"))
         out_runs.append({"arm": run.arm, "key": run.key, "seed": run.seed, "name": run.rel,
                          "policy": str(run.policy), "train_wall_s": wall, **cfg, "evals": evals})
     pid = {v: metrics(study_dir / "eval" / PID / v, PID, trace=False) for v in valves}
