@@ -201,17 +201,22 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 # model and, for the author's unclipped valve, also clipped (study-eval-X), the PI front once per
 # valve model (study-frontier-X), and the aggregate, its tables and figures (study-report-X). Arms
 # are the jobs' overrides minus the seed. Every step skips what is already there: run it again to
-# continue a killed study. BUDGET is curriculum.budget_scale (1.0, the full budget, by default).
+# continue a killed study.
+# The sweeps' budget (curriculum.budget_scale) is the study's STUDY_BUDGET_X, the budget the README
+# reports them at, unless BUDGET is given (make study-wear BUDGET=1.0). A sweep at another budget
+# trains into train/<sweep>_b<BUDGET>/, beside the reported one: never into it (a raised budget
+# would extend its finished runs in place).
 STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo wear_deadband_price
 STUDY_SWEEPS_reading := reading_author reading_ablation
+STUDY_BUDGET_wear := 0.2
+STUDY_BUDGET_reading := 0.2
 # Runs of a study outside its sweeps, after them: one line each, <directory under train/>
-# <curriculum.budget_scale, or - for BUDGET> <train overrides>, the seeds as agents of one process.
-# The wear study's confirmations at the full budget (5 seeds of its leading arms) and two arms of its
-# screen that no sweep file spans: `make study-wear BUDGET=0.2` trains the whole study as the README
-# reports it (README "Studies", issue 15). The reading study's item 8 (the author's schedule, one
-# env and one update a step: about 1.4 h a seed at the full budget), 3 seeds at the study's BUDGET,
-# and the whole author_code reading (all eight items, the schedule included), graded and direct, at
-# the study's BUDGET, 5 seeds as one process each (batched: the schedule's one-sample updates are the cost).
+# <curriculum.budget_scale, or - for the sweeps' budget> <train overrides>, the seeds as agents of
+# one process (train.agents: each agent its seed's separate run, bit for bit, with the default
+# per_agent matmul; batched rounds differently and is named in the arm). With these lines,
+# `make study-wear` and `make study-reading` train every run the README reports (README "Studies").
+# The wear study: the confirmations at the full budget (5 seeds of its leading arms) and three arms
+# of its screen that no sweep file spans.
 define STUDY_RUNS_wear
 wear_confirm_full 1.0 sweep=wear_obs obs=history,valve_position seed=0 train.agents=5
 wear_residual_full 1.0 sweep=wear_confirm_residual seed=0 train.agents=5
@@ -221,12 +226,24 @@ wear_deadband_full 1.0 sweep=wear_deadband reward.deadband=1 reward.travel_weigh
 wear_deadband_price_full 1.0 sweep=wear_deadband_price reward.deadband=0.5 reward.travel_weight=0.03 seed=0 train.agents=5
 wear_deadband_budget 0.2 sweep=wear_deadband_price reward.deadband=0.5 reward.travel_weight=0.03 reward.travel_budget=0.135 seed=0 train.agents=3
 wear_travel_budget_lr 0.2 sweep=wear_travel_budget reward.travel_dual_lr=0.01,0.003 reward.travel_budget=0.135,0.27 seed=0 train.agents=3
+wear_travel_budget_residual 0.2 sweep=wear_travel_budget action=residual_pi reward.travel_budget=0.135,0.27 seed=0 train.agents=3
 endef
 export STUDY_RUNS_wear
+# The reading study: item 8 alone (the author's schedule, one env and one update a step: about
+# 1.4 h of a core a seed at the full budget) at 0.2 and at the full budget (seed 0 alone, seeds 1-2
+# as one process, as it ran), the author's MDP (author_code_rounds) and the ablation's items 1-7 at
+# the full budget, and the whole author_code reading (all eight items, the schedule included),
+# graded and direct, 5 seeds as one batched process each (the schedule's one-sample updates are
+# the cost). In all, about 19 h of the 2 cores at the full budget.
 define STUDY_RUNS_reading
-reading_ablation_schedule - sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
-reading_author_code_full - reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
-reading_author_code_direct_full - reading=author_code curriculum=direct seed=0 train.agents=5 train.agents_matmul=batched
+reading_ablation_schedule_02 0.2 sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
+reading_author_full 1.0 curriculum=graded reading=author_code_rounds seed=0 train.agents=5
+reading_author_direct_full 1.0 sweep=reading_author curriculum=direct seed=0 train.agents=5
+reading_ablation_full 1.0 sweep=reading_ablation reading=author_head,author_obs_norm,author_valve,author_keep,author_reset,author_exploration,author_stop seed=0 train.agents=3
+reading_ablation_schedule_full 1.0 sweep=reading_ablation reading=author_schedule seed=0
+reading_ablation_schedule_full_s12 1.0 sweep=reading_ablation reading=author_schedule seed=1 train.agents=2
+reading_author_code_full 1.0 reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
+reading_author_code_direct_full 1.0 reading=author_code curriculum=direct seed=0 train.agents=5 train.agents_matmul=batched
 endef
 export STUDY_RUNS_reading
 STUDY_ROOT ?= runs
@@ -245,19 +262,23 @@ FRONT_ARGS_unclipped := frontier.grid.Kp=$${geomspace:0.02,20,32}
 STUDY_RESULTS = $(BIN)/python -m valve_torchrl.reporting.results
 STUDY_TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(STUDY_DIR) --step
 # How a study trains (its sweeps and its listed runs alike): a resumable multirun, after the run's own overrides
+# The sweeps' budget: BUDGET when given (command line or environment), else the study's reported
+# one; and the suffix of their directories when it is not the reported one.
+STUDY_BUDGET = $(if $(filter command line environment,$(origin BUDGET)),$(BUDGET),$(STUDY_BUDGET_$*))
+STUDY_SUFFIX = $(if $(filter $(STUDY_BUDGET_$*),$(STUDY_BUDGET)),,_b$(STUDY_BUDGET))
 STUDY_TRAIN_OPTS = resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS)
 
 studies: ## List the studies and their sweeps (run one with make study-<name>)
 	@$(foreach s,wear reading,printf "  study-%-10s %s\n" $(s) "$(STUDY_SWEEPS_$(s))";)
 
-study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): train, evaluate, fronts, aggregate [BUDGET=1.0]
+study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): train, evaluate, fronts, aggregate [BUDGET=the study's]
 	@test -n "$(STUDY_SWEEPS_$*)" || { echo "study-$*: no such study (make studies lists them)"; exit 2; }
 	for s in $(STUDY_SWEEPS_$*); do \
-	  $(STUDY_TIMED) train_$$s -- $(BIN)/python -m valve_torchrl.train -m sweep=$$s curriculum.budget_scale=$(BUDGET) \
-	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$$s || exit 1; \
+	  $(STUDY_TIMED) train_$${s}$(STUDY_SUFFIX) -- $(BIN)/python -m valve_torchrl.train -m sweep=$$s curriculum.budget_scale=$(STUDY_BUDGET) \
+	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$${s}$(STUDY_SUFFIX) || exit 1; \
 	done
 	printf '%s\n' "$$STUDY_RUNS_$*" | while read -r name budget over; do \
-	  test -n "$$name" || continue; test "$$budget" != - || budget=$(BUDGET); \
+	  test -n "$$name" || continue; test "$$budget" != - || { budget=$(STUDY_BUDGET); name=$${name}$(STUDY_SUFFIX); }; \
 	  $(STUDY_TIMED) train_$$name -- $(BIN)/python -m valve_torchrl.train -m $$over curriculum.budget_scale=$$budget \
 	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$$name </dev/null || exit 1; \
 	done

@@ -13,4 +13,7 @@ hydra:
     params:
       reward.deadband: 0.5,1
       reward.travel_weight: 0.03,0.1
-      seed: 0,1,2
+      # seeds 0, 1 and 2 as the 3 agents of one process (train.agents; each agent is its seed's
+      # separate run, bit for bit: README "Many agents in one process"), as the study ran them
+      seed: 0
+      train.agents: 3

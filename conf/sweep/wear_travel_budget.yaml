@@ -17,4 +17,7 @@ hydra:
   sweeper:
     params:
       reward.travel_budget: 0.135,0.27,0.54
-      seed: 0,1,2
+      # seeds 0, 1 and 2 as the 3 agents of one process (train.agents; each agent is its seed's
+      # separate run, bit for bit: README "Many agents in one process"), as the study ran them
+      seed: 0
+      train.agents: 3

@@ -120,12 +120,15 @@ def test_study_pipeline_trains_evaluates_both_valves_and_aggregates(tmp_path):
             "TRAIN_ARGS=seed=0 agent.compile=false env.num_envs=10 logger=none", TINY_FRONTIER]
     make("study-reading", tmp_path, *args, timeout=1800)
     study = root / "study-reading"
-    jobs = sorted(p.parent.name for p in (study / "train" / "reading_author").glob("*/training.json"))
+    # Not the study's reported budget (0.2): the sweep trains beside it, into <sweep>_b<BUDGET>/
+    sweep = "reading_author_b0.002"
+    assert not (study / "train" / "reading_author").exists()
+    jobs = sorted(p.parent.name for p in (study / "train" / sweep).glob("*/training.json"))
     assert len(jobs) == 2 and all(j.endswith("seed:0") for j in jobs)  # seed=0 wins over the sweep's 0-4
     for job in jobs:
         for valve in ("unclipped", "clipped"):
             for expt in ("expt1_constant", "expt2_benchmark", "expt5_arbitrary"):
-                d = study / "eval" / "reading_author" / job / valve / expt
+                d = study / "eval" / sweep / job / valve / expt
                 assert set(json.loads((d / "metrics.json").read_text())) == {"ddpg"} and (d / "trace.csv").is_file()
     for valve in ("clipped", "unclipped"):
         doc = json.loads((study / "frontier" / valve / "expt2_benchmark" / "frontier.json").read_text())
@@ -141,7 +144,7 @@ def test_study_pipeline_trains_evaluates_both_valves_and_aggregates(tmp_path):
         assert f["consistency"] == "checked"
     assert (study / "aggregate" / "fronts_unclipped.png").is_file()
     prov = json.loads((study / "provenance.json").read_text())
-    assert {"train_reading_author", "evaluate", "frontier", "aggregate"} <= set(prov["steps"])
+    assert {f"train_{sweep}", "evaluate", "frontier", "aggregate"} <= set(prov["steps"])
     # Again: nothing on disk is redone.
     results = [*(study / "eval").rglob("metrics.json"), *(study / "frontier").rglob("frontier.json")]
     stamps = {p: p.stat().st_mtime_ns for p in results}
