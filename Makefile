@@ -292,8 +292,8 @@ study-eval-%: $(STAMP) ## Study step 2: every finished policy (and the PID) on S
 	  'STUDY_EVAL_DIR="$$1" STUDY_EVAL_OVERRIDES="$$2" $(MAKE) --no-print-directory study-eval-one' _
 
 # One evaluation a study lacks (environment STUDY_EVAL_DIR, STUDY_EVAL_OVERRIDES: a line of
-# study-evaluations); study-eval-X runs STUDY_JOBS of them side by side (each one process, about 8 s,
-# mostly start-up). The overrides are the shell's variable, split into words as the line was
+# study-evaluations); study-eval-X runs STUDY_JOBS of them side by side (each one process: about 8 s
+# on a quiet machine, mostly start-up; 25-30 s beside two trainings). The overrides are the shell's variable, split into words as the line was
 # written (set -f: no globbing of [ddpg]), never expanded by make or reparsed by the shell.
 export STUDY_EVAL_DIR STUDY_EVAL_OVERRIDES
 study-eval-one: $(STAMP)
