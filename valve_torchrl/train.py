@@ -15,6 +15,7 @@ is better), so Hydra sweepers such as Optuna can minimise it. A failed job's err
 from __future__ import annotations
 
 import logging
+import math
 import os
 from functools import partial
 from pathlib import Path
@@ -68,7 +69,8 @@ def main(cfg: DictConfig) -> float:
                              plot_curves=plot_learning_curves)
     else:  # a failed multirun job's error.txt: apps.RunGuard
         summary = run_training(plan, out_dir, plot_curves=plot_learning_curves)
-    return summary["objective"]["value"]
+    value = summary["objective"]["value"]  # a finished run's record, read back, holds a NaN as None
+    return math.nan if value is None else value
 
 
 def plot_learning_curves(metrics_csvs, out_png: Path, title: str) -> None:

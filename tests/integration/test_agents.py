@@ -279,9 +279,18 @@ def test_a_killed_run_resumes_every_agent_to_the_uninterrupted_result(app_cfg, t
         assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)
     # Resumed again once finished, nothing is rewritten: the listing (its wall time) and each record
     records = sorted((tmp_path / "killed").glob("*/training.json")) + [tmp_path / "killed" / "agents.json"]
+    assert len(records) == 3
     kept = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in records}
     run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
     assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in records} == kept
+    # Killed between the agents' records and the listing: the resume writes the listing, with the
+    # records' time (the stack's clock), not its own few seconds
+    listing = tmp_path / "killed" / "agents.json"
+    listing.write_text(json.dumps({**json.loads(listing.read_text()), "finished": False, "wall_s": None}))
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    walls = [json.loads(p.read_text())["wall_s"] for p in records[:2]]
+    assert json.loads(listing.read_text()) == {**json.loads(kept[listing][0]), "wall_s": max(walls)}
+    assert {p: kept[p] for p in records[:2]} == {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in records[:2]}
     # A single-agent resume of one agent's directory reads it as its own run: finished, unchanged
     before = (tmp_path / "killed" / "1_seed:1" / "metrics.csv").read_bytes()
     run_training(app_cfg("train", [*TINY, "seed=1", "resume=true"]), tmp_path / "killed" / "1_seed:1")

@@ -114,17 +114,25 @@ def test_a_finished_run_resumed_again_keeps_its_record_and_policy(app_cfg, tmp_p
     assert {name: (tmp_path / name).read_bytes() for name in kept} == kept
     assert {name: (tmp_path / name).stat().st_mtime_ns for name in kept} == stamps
     assert summary == json.loads(kept["training.json"])
+    # Killed between training.json and the curriculum's policy.pt: the resume publishes it, and only it
+    (tmp_path / "policy.pt").unlink()
+    run_training(app_cfg("train", [*TWO, "resume=true"]), tmp_path)
+    assert (tmp_path / "policy.pt").read_bytes() == kept["policy.pt"]
+    assert (tmp_path / "training.json").stat().st_mtime_ns == stamps["training.json"]
 
 
 def test_a_raised_budget_adds_its_time_to_the_runs_wall_time(app_cfg, tmp_path):
     run_training(app_cfg("train", [*TINY, "train.episodes=20"]), tmp_path)
-    first = json.loads((tmp_path / "training.json").read_text())["wall_s"]
+    record = json.loads((tmp_path / "training.json").read_text())
+    first = 1e6  # the first process's time, planted: far above anything this call takes
+    (tmp_path / "training.json").write_text(json.dumps({**record, "wall_s": first}))
     t0 = time.perf_counter()
     summary = run_training(app_cfg("train", [*TINY, "train.episodes=30", "resume=true"]), tmp_path)
     elapsed = time.perf_counter() - t0
     # the first process's time plus this one's (which alone is at most the call's elapsed time)
-    assert elapsed < summary["wall_s"] <= first + elapsed
+    assert first < summary["wall_s"] <= first + elapsed
     assert json.loads((tmp_path / "training.json").read_text())["wall_s"] == summary["wall_s"]
+    assert summary["stage_wall_s"] == sum(st["wall_s"] for st in summary["stages"])
 
 
 def test_a_budget_below_what_an_unfinished_stage_trained_is_refused(app_cfg, tmp_path):

@@ -225,14 +225,14 @@ def test_trace_facts_count_the_last_500_s_by_hand():
 
 # ------------------------------------------------------------------------ aggregate
 def test_medians_fronts_and_the_goal_by_hand(study):
-    # Seed 2 was killed and resumed: its last process took 3 s, its stages 120 s in all (the time read)
+    # Seed 2 was killed and resumed: its last process took 3 s, its stages 125 s in all (the time read)
     (record,) = study.glob("train/wear_confirm/*seed:2/training.json")
-    record.write_text(json.dumps({**json.loads(record.read_text()), "wall_s": 3.0, "stage_wall_s": 120.0}))
+    record.write_text(json.dumps({**json.loads(record.read_text()), "wall_s": 3.0, "stage_wall_s": 125.0}))
     agg = S.study_aggregate(L.load_study(study))
     assert list(agg["arms"]) == sorted([A, B, C])
     a = agg["arms"][A]
     assert a["seeds"] == [0, 1, 2] and a["own_valve"] == "clipped" and list(a["valves"]) == ["clipped"]
-    assert a["train_wall_s"]["values"] == [100.0, 110.0, 120.0]
+    assert a["train_wall_s"]["values"] == [100.0, 110.0, 125.0]
     e2 = a["valves"]["clipped"]["experiments"]["expt2_benchmark"]
     assert e2["metrics"]["iae"]["median"] == 35.0 and e2["metrics"]["iae"]["q25"] == 32.5
     assert e2["front"]["iae_ratio"]["values"] == pytest.approx([30 / 50, 35 / 50, 45 / 50])

@@ -542,7 +542,8 @@ def load_study(study_dir: str | Path, experiments: Sequence[str] = study_analysi
             valves[valve] = True
             evals[valve] = metrics(study_eval_dir(study_dir, run.rel, valve), RL, trace=True)
         # The stages' own clocks (carried in their checkpoints): every process's time, across kills
-        # and resumes; wall_s is the last process's. Older records without it: their wall_s.
+        # and resumes; wall_s counts only the processes that finished the run. Older records
+        # without stage_wall_s: their wall_s.
         record = read_json(run.run_dir / "training.json") or {}
         wall = record.get("stage_wall_s", record.get("wall_s"))
         out_runs.append({"arm": run.arm, "key": run.key, "seed": run.seed, "name": run.rel,

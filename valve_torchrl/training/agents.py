@@ -75,7 +75,7 @@ from valve_torchrl.agents.stacking import (
 )
 from valve_torchrl.config import ConfigError, TrainConfig
 from valve_torchrl.envs.agents_env import make_agents_env
-from valve_torchrl.io import atomic_write_json, guard_fresh
+from valve_torchrl.io import atomic_write_json, guard_fresh, jsonable
 from valve_torchrl.simulation import make_disturbances, resolve_device
 from valve_torchrl.training.curriculum import (
     CurvesPlotter,
@@ -200,21 +200,23 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         for summary, st, res in zip(summaries, stage_k, results, strict=True):
             summary["stages"].append(stage_summary(st, res))
         prev = [d / "checkpoint.pt" for d in dirs_k]
-    # A finished run resumed again trained nothing: its agents' records and its listing stay as written
-    prior = json.loads((out_dir / AGENTS_FILE).read_text())
-    unchanged = typed.resume and prior.get("finished") and all(
-        finished_record(d, summary) is not None for d, summary in zip(dirs, summaries, strict=True))
+    # Resumed once finished, a stack trains nothing: its records and its listing stay as written
+    prior = _read_listing(out_dir) if typed.resume else {}
+    kept = [finished_record(d, summary) is not None for d, summary in zip(dirs, summaries, strict=True)]
     done = [finish_run(d, run.plan.cfg, s, summary, t0, plot_curves)
             for d, run, s, summary in zip(dirs, runs, stages, summaries, strict=True)]
-    if unchanged:
-        wall = prior["wall_s"]
-    else:
-        # this process's time, plus the earlier one's when a raised budget trained a finished run on
-        wall = (prior.get("wall_s", 0.0) if typed.resume and prior.get("finished") else 0.0) + time.perf_counter() - t0
-        for entry, d in zip(listing["agents"], done, strict=True):
-            entry.update(objective=d["objective"]["value"], final_return=d["final_return"])
+    for entry, d in zip(listing["agents"], done, strict=True):
+        entry.update(objective=d["objective"]["value"], final_return=d["final_return"])
+    if all(kept):  # nothing trained: the agents' records hold the stack's time (they share its clock)
+        wall = max(d["wall_s"] for d in done)
+    else:  # this process's time, plus the earlier one's when a raised budget trained a finished run on
+        wall = (prior.get("wall_s", 0.0) if prior.get("finished") else 0.0) + time.perf_counter() - t0
+    same = all(kept) and prior.get("finished") and json.dumps(prior.get("agents"), sort_keys=True) == json.dumps(
+        jsonable(listing["agents"]), sort_keys=True)
+    if not same:  # (a kill between the agents' records and the listing leaves the listing to write)
         atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": True, "wall_s": wall})
-    objectives = [d["objective"]["value"] for d in done]
+    # (a record read back holds a NaN objective as None)
+    objectives = [math.nan if d["objective"]["value"] is None else d["objective"]["value"] for d in done]
     return {"agents": done, "objective": {"name": "validation_iae", "value": _median(objectives)}, "wall_s": wall}
 
 
@@ -286,6 +288,15 @@ def _median(values: Sequence[float]) -> float:
 
 
 # -------------------------------------------------------------------------- the stage
+def _read_listing(out_dir: Path) -> dict:
+    """``agents.json`` as a resume finds it, or ``{}`` when it cannot be read (it is then rewritten)."""
+    try:
+        return json.loads((out_dir / AGENTS_FILE).read_text())
+    except (OSError, ValueError) as err:
+        log.warning("%s: unreadable (%s); it is rewritten", out_dir / AGENTS_FILE, err)
+        return {}
+
+
 def train_agents_stage(
     stages: Sequence[StageSpec],
     out_dirs: Sequence[Path],

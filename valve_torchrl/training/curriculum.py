@@ -50,7 +50,7 @@ from valve_torchrl.training.stage import STAGE_FILES, StageResult, StageSpec, tr
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CurvesPlotter", "TrainPlan", "check_options", "finish_run", "new_summary", "plan_stages", "run_training",
+__all__ = ["CurvesPlotter", "TrainPlan", "check_options", "finish_run", "finished_record", "new_summary", "plan_stages", "run_training",
            "stage_dir_of", "stage_summary"]
 
 #: ``(metrics_csvs, out_png, title)``: draws a curriculum's learning curves (the train app's figure).
@@ -182,6 +182,12 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
     ``reporting.figures.plot_learning_curves``: figures belong to the layers above training); None
     draws none. It runs before ``training.json`` is written, so a run killed while drawing resumes
     and draws them.
+
+    A finished run resumed again (``finished_record``) returns its record as written (its numbers as
+    JSON holds them: a NaN as None), draws nothing and rewrites nothing but a missing ``policy.pt``.
+    ``wall_s`` is the wall time of the processes that finished the run: this one's, plus the
+    earlier record's when a raised budget trained a finished run on. A process killed before the end
+    adds nothing; ``stage_wall_s``, the stages' own clocks kept in their checkpoints, counts them all.
     """
     single = typed.curriculum.stages is None
     previous = finished_record(out_dir, summary) if typed.resume else None
@@ -197,7 +203,6 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
     # fixed validation step of the last stage's plant
     summary["objective"] = {"name": "validation_iae", "value": last["validation"]["iae"]}
     summary["final_return"] = last["final_return"]
-    # This process's time, plus the earlier process's when a raised budget trained a finished run on
     earlier = (_read_record(out_dir) or {}).get("wall_s", 0.0) if typed.resume else 0.0
     summary["wall_s"] = earlier + time.perf_counter() - t0
     summary["stage_wall_s"] = sum(s["wall_s"] for s in summary["stages"])
@@ -208,9 +213,16 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
 
 
 def _read_record(out_dir: Path) -> dict[str, Any] | None:
-    """``out_dir``'s ``training.json``, or None when it has none (yet)."""
+    """``out_dir``'s ``training.json``, or None when it has none (yet) or it cannot be read (then it
+    is rewritten, as before this check existed: not a reason to lose the training just done)."""
     path = Path(out_dir) / "training.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        log.warning("%s: unreadable (%s); it is rewritten", path, err)
+        return None
 
 
 def finished_record(out_dir: Path, summary: dict[str, Any]) -> dict[str, Any] | None:
