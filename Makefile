@@ -205,7 +205,9 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 # The sweeps' budget (curriculum.budget_scale) is the study's STUDY_BUDGET_X, the budget the README
 # reports them at, unless BUDGET is given (make study-wear BUDGET=1.0). A sweep at another budget
 # trains into train/<sweep>_b<BUDGET>/, beside the reported one: never into it (a raised budget
-# would extend its finished runs in place).
+# would extend its finished runs in place); the listed runs (STUDY_RUNS_X) with a budget of their
+# own are then not trained (the study's full-budget runs: hours). BUDGET is compared as written
+# (0.2, not 0.20). `make -n study-X` is not a dry run: make runs its $(MAKE) lines.
 STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo wear_deadband_price
 STUDY_SWEEPS_reading := reading_author reading_ablation
 STUDY_BUDGET_wear := 0.2
@@ -234,7 +236,8 @@ export STUDY_RUNS_wear
 # as one process, as it ran), the author's MDP (author_code_rounds) and the ablation's items 1-7 at
 # the full budget, and the whole author_code reading (all eight items, the schedule included),
 # graded and direct, 5 seeds as one batched process each (the schedule's one-sample updates are
-# the cost). In all, about 19 h of the 2 cores at the full budget.
+# the cost). In all, about 19 h of the 2 cores at the full budget. reading_author_full ran without
+# sweep=, as its arm's name in the tables says; the others with their sweep file.
 define STUDY_RUNS_reading
 reading_ablation_schedule_02 0.2 sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
 reading_author_full 1.0 curriculum=graded reading=author_code_rounds seed=0 train.agents=5
@@ -264,7 +267,7 @@ STUDY_TIMED = $(BIN)/python -m valve_torchrl.reporting.timed --dir $(STUDY_DIR) 
 # How a study trains (its sweeps and its listed runs alike): a resumable multirun, after the run's own overrides
 # The sweeps' budget: BUDGET when given (command line or environment), else the study's reported
 # one; and the suffix of their directories when it is not the reported one.
-STUDY_BUDGET = $(if $(filter command line environment,$(origin BUDGET)),$(BUDGET),$(STUDY_BUDGET_$*))
+STUDY_BUDGET = $(or $(if $(filter command line environment,$(origin BUDGET)),$(strip $(BUDGET))),$(STUDY_BUDGET_$*))
 STUDY_SUFFIX = $(if $(filter $(STUDY_BUDGET_$*),$(STUDY_BUDGET)),,_b$(STUDY_BUDGET))
 STUDY_TRAIN_OPTS = resume=true hydra/launcher=joblib hydra.launcher.n_jobs=$(STUDY_JOBS) threads=1 $(QUIET) $(TRAIN_ARGS)
 
@@ -278,7 +281,11 @@ study-%: $(STAMP) ## A study (study-wear: issue 15; study-reading: issue 14): tr
 	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$${s}$(STUDY_SUFFIX) || exit 1; \
 	done
 	printf '%s\n' "$$STUDY_RUNS_$*" | while read -r name budget over; do \
-	  test -n "$$name" || continue; test "$$budget" != - || { budget=$(STUDY_BUDGET); name=$${name}$(STUDY_SUFFIX); }; \
+	  test -n "$$name" || continue; \
+	  if test "$$budget" = -; then budget=$(STUDY_BUDGET); name=$${name}$(STUDY_SUFFIX); \
+	  elif test -n "$(STUDY_SUFFIX)"; then \
+	    echo "study-$*: $$name not trained: it runs at its own budget ($$budget), as reported; BUDGET=$(STUDY_BUDGET) trains the sweeps" >&2; \
+	    continue; fi; \
 	  $(STUDY_TIMED) train_$$name -- $(BIN)/python -m valve_torchrl.train -m $$over curriculum.budget_scale=$$budget \
 	    $(STUDY_TRAIN_OPTS) hydra.sweep.dir=$(STUDY_DIR)/train/$$name </dev/null || exit 1; \
 	done
