@@ -207,7 +207,8 @@ reproduce-seeds-frontier: $(STAMP) ## Seeds study step: every seed's policy on o
 # trains into train/<sweep>_b<BUDGET>/, beside the reported one: never into it (a raised budget
 # would extend its finished runs in place); the listed runs (STUDY_RUNS_X) with a budget of their
 # own are then not trained (the study's full-budget runs: hours). BUDGET is compared as written
-# (0.2, not 0.20). `make -n study-X` is not a dry run: make runs its $(MAKE) lines.
+# (0.2, not 0.20). `make -n study-X` still runs the lines that name $(MAKE) (as GNU make does),
+# their sub-makes dry too; reporting.timed records no step time under -n.
 STUDY_SWEEPS_wear := wear_obs wear_action wear_reward wear_combo wear_algo wear_caps wear_history wear_history_reward wear_confirm wear_confirm_residual wear_travel_budget wear_deadband wear_residual_algo wear_deadband_price
 STUDY_SWEEPS_reading := reading_author reading_ablation
 STUDY_BUDGET_wear := 0.2
