@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import tempfile
@@ -10,7 +11,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RunDirError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "guard_fresh", "jsonable"]
+__all__ = ["RunDirError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "guard_fresh", "jsonable",
+           "read_json", "same_json"]
 
 
 _UMASK = os.umask(0)
@@ -53,6 +55,23 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None  # JSON has no NaN: a metric that does not apply is null
     return obj
+
+
+def same_json(a: Any, b: Any) -> bool:
+    """Whether ``a`` and ``b`` are the same once written as JSON (a float as written, a NaN as null)."""
+    return json.dumps(jsonable(a), sort_keys=True) == json.dumps(jsonable(b), sort_keys=True)
+
+
+def read_json(path: str | Path) -> Any:
+    """A JSON file's content, or None if it is absent or unreadable (logged)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        logging.getLogger(__name__).warning("cannot read %s: %s", path, err)
+        return None
 
 
 def atomic_write_json(path: str | Path, obj: Any) -> None:

@@ -56,6 +56,7 @@ from valve_torchrl.analysis.front_comparison import EXPERIMENTS as FRONT_EXPERIM
 from valve_torchrl.analysis.front_comparison import FrontierRun
 from valve_torchrl.analysis.sweep import SweepJob, job_metrics
 from valve_torchrl.config.compare import flatten, ignored, train_defaults
+from valve_torchrl.io import read_json
 from valve_torchrl.paper import EXPERIMENT_NAMES, EXPERIMENTS
 from valve_torchrl.training.plan import AGENTS_FILE
 
@@ -76,18 +77,6 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- files
-def read_json(path: Path) -> Any:
-    """A JSON file's content, or None if it is absent or unreadable (logged)."""
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        log.warning("cannot read %s: %s", path, err)
-        return None
-
-
 def read_stability(path: str | Path) -> dict:
     """``stability.json`` as a dict (it must exist: a figure cannot be drawn without it)."""
     return json.loads(Path(path).read_text())

@@ -48,7 +48,6 @@ seeds study finds the N runs, not N + 1.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import statistics
@@ -75,7 +74,7 @@ from valve_torchrl.agents.stacking import (
 )
 from valve_torchrl.config import ConfigError, TrainConfig
 from valve_torchrl.envs.agents_env import make_agents_env
-from valve_torchrl.io import atomic_write_json, guard_fresh, jsonable
+from valve_torchrl.io import atomic_write_json, guard_fresh, read_json, same_json
 from valve_torchrl.simulation import make_disturbances, resolve_device
 from valve_torchrl.training.curriculum import (
     CurvesPlotter,
@@ -201,7 +200,7 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
             summary["stages"].append(stage_summary(st, res))
         prev = [d / "checkpoint.pt" for d in dirs_k]
     # Resumed once finished, a stack trains nothing: its records and its listing stay as written
-    prior = _read_listing(out_dir) if typed.resume else {}
+    prior = (read_json(out_dir / AGENTS_FILE) or {}) if typed.resume else {}  # unreadable: rewritten
     kept = [finished_record(d, summary) is not None for d, summary in zip(dirs, summaries, strict=True)]
     done = [finish_run(d, run.plan.cfg, s, summary, t0, plot_curves)
             for d, run, s, summary in zip(dirs, runs, stages, summaries, strict=True)]
@@ -211,8 +210,7 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         wall = max(d["wall_s"] for d in done)
     else:  # this process's time, plus the earlier one's when a raised budget trained a finished run on
         wall = (prior.get("wall_s", 0.0) if prior.get("finished") else 0.0) + time.perf_counter() - t0
-    same = all(kept) and prior.get("finished") and json.dumps(prior.get("agents"), sort_keys=True) == json.dumps(
-        jsonable(listing["agents"]), sort_keys=True)
+    same = all(kept) and prior.get("finished") and same_json(prior.get("agents"), listing["agents"])
     if not same:  # (a kill between the agents' records and the listing leaves the listing to write)
         atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": True, "wall_s": wall})
     # (a record read back holds a NaN objective as None)
@@ -288,15 +286,6 @@ def _median(values: Sequence[float]) -> float:
 
 
 # -------------------------------------------------------------------------- the stage
-def _read_listing(out_dir: Path) -> dict:
-    """``agents.json`` as a resume finds it, or ``{}`` when it cannot be read (it is then rewritten)."""
-    try:
-        return json.loads((out_dir / AGENTS_FILE).read_text())
-    except (OSError, ValueError) as err:
-        log.warning("%s: unreadable (%s); it is rewritten", out_dir / AGENTS_FILE, err)
-        return {}
-
-
 def train_agents_stage(
     stages: Sequence[StageSpec],
     out_dirs: Sequence[Path],

@@ -24,7 +24,6 @@ every stage.
 from __future__ import annotations
 
 import importlib
-import json
 import logging
 import math
 import time
@@ -41,7 +40,13 @@ from valve_torchrl.config import ConfigError, TrainConfig, validate_train
 from valve_torchrl.controllers.policy_io import policy_io
 from valve_torchrl.envs import COMMAND_MAPS, ENV_RESETS, ERROR_INTEGRALS, check_action_map
 from valve_torchrl.envs.rewards import REWARDS
-from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh, jsonable
+from valve_torchrl.io import (
+    atomic_write_bytes,
+    atomic_write_json,
+    guard_fresh,
+    read_json,
+    same_json,
+)
 from valve_torchrl.training.keep import KEEP_RULES
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
@@ -214,15 +219,8 @@ def finish_run(out_dir: Path, typed: TrainConfig, stages: list[StageSpec], summa
 
 def _read_record(out_dir: Path) -> dict[str, Any] | None:
     """``out_dir``'s ``training.json``, or None when it has none (yet) or it cannot be read (then it
-    is rewritten, as before this check existed: not a reason to lose the training just done)."""
-    path = Path(out_dir) / "training.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        log.warning("%s: unreadable (%s); it is rewritten", path, err)
-        return None
+    is rewritten: not a reason to lose the training just done)."""
+    return read_json(Path(out_dir) / "training.json")
 
 
 def finished_record(out_dir: Path, summary: dict[str, Any]) -> dict[str, Any] | None:
@@ -236,8 +234,7 @@ def finished_record(out_dir: Path, summary: dict[str, Any]) -> dict[str, Any] | 
     record = _read_record(out_dir)
     if record is None or "objective" not in record:
         return None
-    same = json.dumps(record["stages"], sort_keys=True) == json.dumps(jsonable(summary["stages"]), sort_keys=True)
-    return record if same else None
+    return record if same_json(record["stages"], summary["stages"]) else None
 
 
 def _publish_policy(final: Path, top: Path) -> None:
