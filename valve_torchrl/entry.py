@@ -21,9 +21,11 @@ Outside a Hydra app (tests, benchmarks), call these inside one of Hydra's initia
 from __future__ import annotations
 
 import copy
+import weakref
 from typing import Any
 
 from hydra import compose
+from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf, open_dict
 
@@ -38,17 +40,27 @@ __all__ = ["agent_config", "check_app_reading", "check_reading_keeps_choices", "
            "report_config", "stability_config", "to_typed", "train_plan"]
 
 
+#: The options composed so far, per Hydra config loader (one per initialised Hydra: the app's, or a
+#: test's context, each with its own search path). A compose costs about 0.2 s, and a stacked run
+#: (``train.agents=N``) plans each agent's curriculum: the same seven grades N + 1 times.
+_COMPOSED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def load_option(group: str, name: str, key: str) -> DictConfig:
-    """The unresolved config of option ``name`` of ``group``, as the running app composes it.
+    """The unresolved config of option ``name`` of ``group``, as the running app composes it (a
+    fresh copy at each call).
 
     ``key`` names the config key that asked for it in the error of an unknown option.
     """
-    try:  # the option alone on an empty primary config: its own defaults list resolved, nothing else
-        composed = compose(config_name=None, overrides=[f"+{group}={name}"])
-    except MissingConfigException as err:
-        options = [o for o in (err.options or []) if not o.startswith("base_")]
-        raise ConfigError(f"{key}: unknown {group} {name!r}; options are {options}") from None
-    return OmegaConf.select(composed, group.replace("/", "."))
+    cache = _COMPOSED.setdefault(GlobalHydra.instance().config_loader(), {})
+    if (group, name) not in cache:
+        try:  # the option alone on an empty primary config: its own defaults list resolved, nothing else
+            composed = compose(config_name=None, overrides=[f"+{group}={name}"])
+        except MissingConfigException as err:
+            options = [o for o in (err.options or []) if not o.startswith("base_")]
+            raise ConfigError(f"{key}: unknown {group} {name!r}; options are {options}") from None
+        cache[(group, name)] = OmegaConf.select(composed, group.replace("/", "."))
+    return copy.deepcopy(cache[(group, name)])
 
 
 def _composed_alone(override: str) -> dict[str, Any]:
