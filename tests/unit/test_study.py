@@ -371,3 +371,60 @@ def test_findings_rows_of_the_studies(study):
     (row,) = S.study_findings({"study-wear": wear})
     assert (row.key, row.verdict) == ("wear_goal", "reproduced")
     assert row.evidence.startswith(f"best-ranked arm `{A}` (3 seeds, budget 0.2): 2/3 seeds meet all")
+
+
+def _unplaced_arm(root: Path, travels_ratios: list[tuple[float, float]]):
+    """Arm D: one seed per ``(Expt-2/5 travel, IAE)``; a travel of 5 lies below the front's gentlest
+    member (10 %), where the front has no IAE to compare with."""
+    for i, (travel, iae) in enumerate(travels_ratios):
+        job = write_job(root, "wear_caps", i, ["agent.caps.lambda_t=10"], {"agent.caps.lambda_t": 10}, i)
+        write_eval(root, job, "clipped", metrics(iae, travel, overshoot=1.0, settling=200.0))
+    return "wear_caps: agent.caps.lambda_t=10"
+
+
+def test_a_seed_the_front_cannot_place_fails_its_front_part(study):
+    # Seed 0 at travel 100, IAE 35 (the front's 50 there: ratio 0.7); seeds 1 and 2 at 5 %, unplaced.
+    arm = _unplaced_arm(study, [(100.0, 35.0), (5.0, 40.0), (5.0, 40.0)])
+    agg = S.study_aggregate(L.load_study(study))
+    parts = {p["key"]: p for p in agg["arms"][arm]["valves"]["clipped"]["goal"]["parts"]}
+    front = parts["expt2_front"]
+    assert front["median"] == pytest.approx(0.7) and front["n_known"] == 1 and front["n"] == 3
+    # the verdict's median over all three, the unplaced failing: median(0.7, inf, inf) = inf > 0.8
+    assert front["met"] is False and front["seeds_met"] == 1
+    assert agg["arms"][arm]["valves"]["clipped"]["goal"]["met"] is False
+    assert "(median of the 1 with a value)" in render_markdown(agg)
+
+
+def test_one_unplaced_seed_of_three_leaves_the_median_of_all_three(study):
+    # ratios 0.6 and 0.7, one unplaced: median(0.6, 0.7, inf) = 0.7 <= 0.8, met on two seeds of three
+    arm = _unplaced_arm(study, [(100.0, 30.0), (100.0, 35.0), (5.0, 40.0)])
+    agg = S.study_aggregate(L.load_study(study))
+    parts = {p["key"]: p for p in agg["arms"][arm]["valves"]["clipped"]["goal"]["parts"]}
+    assert parts["expt2_front"]["met"] is True and parts["expt2_front"]["seeds_met"] == 2
+    assert parts["expt2_front"]["median"] == pytest.approx(0.65)  # the two with a value, as reported
+
+
+def test_a_flow_that_diverged_to_nan_is_a_termination(study):
+    job = write_job(study, "wear_reward", 0, ["reward.travel_weight=0.3"], {"reward.travel_weight": 0.3}, 0)
+    write_eval(study, job, "clipped", metrics(60.0, 100.0, overshoot=0.0, settling=100.0),
+               {"expt5_arbitrary": {"y_max": math.nan}})
+    agg = S.study_aggregate(L.load_study(study))
+    arm = agg["arms"]["wear_reward: reward.travel_weight=0.3"]["valves"]["clipped"]
+    assert arm["terminations"]["count"] == 1
+    parts = {p["key"]: p for p in arm["goal"]["parts"]}
+    assert parts["no_termination"]["met"] is False and parts["no_termination"]["seeds_met"] == 0
+
+
+def test_the_makefile_evaluates_the_experiments_the_aggregate_reads():
+    """``make study-eval-X STUDY_EXPERIMENTS=...`` may not evaluate other experiments than the
+    aggregate reads (it would list the runs as lacking forever): the variable is fixed, and equal."""
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    repo = Path(__file__).resolve().parents[2]
+    out = subprocess.run(["make", "-pq", "help", "STUDY_EXPERIMENTS=expt1_constant"], cwd=repo,
+                         capture_output=True, text=True, timeout=60).stdout
+    (line,) = [ln for ln in out.splitlines() if ln.startswith("STUDY_EXPERIMENTS ")]
+    assert line.split(":=", 1)[1].strip().split(",") == list(S.EXPERIMENTS)

@@ -150,7 +150,8 @@ def _terminated(run: Mapping[str, Any], valve: str) -> bool | None:
     seen = [e for e in (run["evals"].get(valve) or {}).values() if e.get("y_max") is not None]
     if not seen:
         return None
-    return any(e["y_max"] > hi or e["y_min"] < lo for e in seen)
+    # written as "not inside", so that a flow that diverged to NaN (y_min, y_max NaN) counts as having left
+    return any(not (lo <= e["y_min"] and e["y_max"] <= hi) for e in seen)
 
 
 def _verdict(parts: Sequence[Part], runs: Sequence[Mapping], valve: str, placed: Mapping[str, Mapping],
@@ -165,8 +166,13 @@ def _verdict(parts: Sequence[Part], runs: Sequence[Mapping], valve: str, placed:
             per_seed[r["name"]] &= v is not None and v <= p.threshold
         known = [v for v in vals if v is not None]
         med = float(np.median(known)) if known else None
+        # The median reported is the known values'; the verdict's median takes every seed, a seed
+        # without a value failing the part, as it does in seeds_met: a seed whose valve travel is below
+        # the front's gentlest member (a valve that hardly moves) has no front IAE at its travel, and
+        # the arm must not pass on its other seeds alone (1 placed seed of 3 at 0.7 is no median <= 0.8)
+        judged = float(np.median(known + [math.inf] * (len(vals) - len(known)))) if known else None
         out_parts.append({"key": p.key, "label": p.label, "threshold": p.threshold, "median": med,
-                          "met": None if med is None else bool(med <= p.threshold),
+                          "met": None if judged is None else bool(judged <= p.threshold),
                           "seeds_met": sum(v is not None and v <= p.threshold for v in vals),
                           "n": len(vals), "n_known": len(known)})
     if with_termination:

@@ -53,6 +53,8 @@ def _parts_cell(v: Mapping[str, Any]) -> str:
     cells = []
     for p in v["parts"]:
         med = "n/a" if p["median"] is None else fmt_number(p["median"])
+        if p["median"] is not None and p.get("n_known", p["n"]) < p["n"]:  # the others fail the part
+            med += f" (median of the {p['n_known']} with a value)"
         mark = {True: "\u2713", False: "\u2717", None: "?"}[p["met"]]
         cells.append(f"{p['key']} {med} {mark} {p['seeds_met']}/{p['n']}")
     return "; ".join(cells)
