@@ -78,6 +78,9 @@ def test_check_resume_names_each_key_and_the_safe_ones_pass(tmp_path):
     (TrainingState(episodes=20, done=True, reason="budget"), 40, False, False),   # a later stage started
     (TrainingState(episodes=20, done=True, reason="budget"), 20, True, False),    # the same budget
     (TrainingState(episodes=20, done=True, promoted=True, reason="promoted"), 40, True, False),
+    (TrainingState(episodes=5, done=True, stopped=True, reason="stop rule"), 10, True, False),  # a rule's end
+    (TrainingState(episodes=5, done=True, reason="running mean return 11.0 over the last 5 episodes reached "
+                   "train.keep_stop_at = 10 at episode 5"), 10, True, False),  # a checkpoint older than `stopped`
     (TrainingState(episodes=20), 30, True, True),                                  # unfinished, budget above
 ])
 def test_continue_to_budget(state, budget, may_extend, trains_on):

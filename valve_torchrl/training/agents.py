@@ -120,6 +120,7 @@ from valve_torchrl.training.stage import (
     make_keep_rule,
     metrics_columns,
     network_signature,
+    resumed_checkpoint,
     stage_policy_io,
     weight_publisher,
 )
@@ -307,10 +308,14 @@ def train_agents_stage(
     n, cfg = len(stages), stages[0].cfg
     cfgs = [st.cfg for st in stages]
     out_dirs = [Path(d) for d in out_dirs]
-    restore = [_checkpoints_to_restore(d, resume, w) for d, w in zip(out_dirs, init_from, strict=True)]
-    for i, (resumed, _) in enumerate(restore):  # the same config, and its history (nothing written before)
+    # Every agent's checkpoint is checked (the same config, and its history) before any agent's
+    # directory is touched: a refused resume changes nothing, in no agent's directory
+    resumed_all = [resumed_checkpoint(d, resume) for d in out_dirs]
+    for i, resumed in enumerate(resumed_all):
         if resumed is not None:
             check_resume(resumed, out_dirs[i] / "checkpoint.pt", config_dicts[i] if config_dicts else None)
+    restore = [_checkpoints_to_restore(d, resume, w, resumed=c)
+               for d, w, c in zip(out_dirs, init_from, resumed_all, strict=True)]
     for d in out_dirs:
         d.mkdir(parents=True, exist_ok=True)
     seeds = [c.seed * 1000 + st.seed_offset for c, st in zip(cfgs, stages, strict=True)]
@@ -369,7 +374,10 @@ def train_agents_stage(
     live = [i for i in range(n) if not finished[i]]
     round_now = min(states[i].rounds for i in live)
     collector = make_collector(env, policy, cfg.agent.collect_steps, cfg.env.episode_steps,
-                               rounds_left=max(_rounds(stages[i].episodes, E) - round_now for i in live),
+                               # each live agent's rounds still to train, after those it is ahead
+                               # (a round short of E episodes, at the end of an earlier budget, counts)
+                               rounds_left=max(states[i].rounds - round_now
+                                               + _rounds(stages[i].episodes - states[i].episodes, E) for i in live),
                                warmup_frames=0)
     publish = weight_publisher(collector, policy)
     env_rngs = env.base_env.generators

@@ -14,7 +14,7 @@ checkpoint, ``metrics.csv`` and ``.hydra/`` describe a run that never happened. 
   dropped, in ``metrics.csv`` (``loggers.MetricsWriter``) and in the ``CSVLogger`` scalars
   (:func:`trim_scalar_logs`), so no episode appears twice;
 - **continues to a raised budget** (:func:`continue_to_budget`): a stage that ended at its budget
-  trains on to a larger ``train.episodes`` or ``curriculum.budget_scale``, unless a later stage
+  (not one a rule ended: promotion, or ``train.keep_stop_at``) trains on to a larger ``train.episodes`` or ``curriculum.budget_scale``, unless a later stage
   of the curriculum has already started from it (that stage's history would then be false);
   a budget below what a stage has trained is refused;
 - **says when it starts fresh** (:func:`announce_fresh_start`).
@@ -108,12 +108,13 @@ def _data_rows(path: Path) -> int:
 def continue_to_budget(state, budget: int, where: str, *, may_extend: bool) -> bool:
     """Whether a resumed stage trains on: ``state`` against the stage's (possibly new) ``budget``.
 
-    A finished stage trains on when it ended at a smaller budget (not by promotion) and
-    ``may_extend`` (no later stage has started from it); its counters are reopened. An unfinished
-    stage whose new budget is not above the episodes it has trained is refused.
+    A finished stage trains on when it ended at a smaller budget (not by promotion, nor by
+    ``train.keep``'s stop rule: a rule's end is final) and ``may_extend`` (no later stage has
+    started from it); its counters are reopened. An unfinished stage whose new budget is not above
+    the episodes it has trained is refused.
     """
     if state.done:
-        if state.promoted or state.episodes >= budget:
+        if state.ended_by_rule() or state.episodes >= budget:
             return False
         if not may_extend:
             log.warning("%s: the budget is now %d episodes, but this stage keeps its %d: a later stage of the "

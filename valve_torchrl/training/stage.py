@@ -434,7 +434,7 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
         state.promoted, state.reason = True, reason
         log.info("stage %s promoted at episode %d: %s", stage.name, ep_now, reason)
     elif stop is not None:
-        state.reason = stop
+        state.stopped, state.reason = True, stop
         log.info("stage %s stopped at episode %d: %s", stage.name, ep_now, stop)
     elif finished:
         state.reason = f"budget of {stage.episodes} episodes reached"
@@ -486,8 +486,11 @@ class _RoundTracker:
         self.frames = 0
 
     def add(self, batch: TensorDict) -> torch.Tensor:
-        """Account for a ``(E, S)`` batch; returns its valid-step mask."""
+        """Account for a ``(E, S)`` batch; returns its valid-step mask (on the batch's device)."""
         done = batch["next", "done"][..., 0]
+        if self.ended.device != done.device:  # the env's (CUDA): the round's counters follow the batches
+            for name in ("active", "ended", "ret", "steps", "abs_e", "terminated", "travel_sum"):
+                setattr(self, name, getattr(self, name).to(done.device))
         before_first = (done.cumsum(1) - done.to(torch.int64)) == 0
         valid = before_first & ~self.ended[:, None] & self.active[:, None]
         e = batch["next", "observation"][..., 1].to(torch.float64) * self.scale_e + self.loc_e
@@ -519,13 +522,22 @@ class _RoundTracker:
 
 
 # ------------------------------------------------------------------- checkpoints and files
-def _checkpoints_to_restore(out_dir: Path, resume: bool, init_from) -> tuple[dict | None, dict | None]:
+def resumed_checkpoint(out_dir: Path, resume: bool) -> dict | None:
+    """This stage's own checkpoint when resuming and there is one, else None."""
+    ckpt_path = out_dir / "checkpoint.pt"
+    return load_checkpoint(ckpt_path) if resume and ckpt_path.exists() else None
+
+
+def _checkpoints_to_restore(out_dir: Path, resume: bool, init_from,
+                            resumed: dict | None | bool = False) -> tuple[dict | None, dict | None]:
     """``(resumed, warm)``: this stage's own checkpoint when resuming, else a warm start's.
 
-    A fresh stage refuses a directory that already holds results (``guard_fresh``).
+    ``resumed``: the checkpoint already read by :func:`resumed_checkpoint` (None: there is none);
+    False reads it here. A fresh stage refuses a directory that already holds results
+    (``guard_fresh``).
     """
-    ckpt_path = out_dir / "checkpoint.pt"
-    resumed = load_checkpoint(ckpt_path) if resume and ckpt_path.exists() else None
+    if resumed is False:
+        resumed = resumed_checkpoint(out_dir, resume)
     if resumed is None:
         if resume:
             _discard_unsaved_start(out_dir)

@@ -21,8 +21,9 @@ class TrainingState:
         Training wall time so far, s (resumed runs continue it).
     returns : list of float
         Every counted episode's return (unscaled reward), in order.
-    done, promoted, reason
-        Whether the stage is finished, whether the promotion rule ended it, and why it ended.
+    done, promoted, stopped, reason
+        Whether the stage is finished, whether the promotion rule or ``train.keep``'s stop rule
+        (``train.keep_stop_at``) ended it, and why it ended.
     validation : dict
         The last validation of the fixed scenario: ``episode``, ``iae``, ``settling_time_s``, ...
     """
@@ -35,8 +36,15 @@ class TrainingState:
     returns: list[float] = field(default_factory=list)
     done: bool = False
     promoted: bool = False
+    stopped: bool = False
     reason: str = ""
     validation: dict[str, float] = field(default_factory=dict)
+
+    def ended_by_rule(self) -> bool:
+        """Whether a rule ended the stage (promotion, or ``train.keep``'s stop), not its budget: a
+        raised budget does not reopen it. A checkpoint older than ``stopped`` names the stop's key
+        in its reason."""
+        return self.promoted or self.stopped or "train.keep_stop_at" in self.reason
 
     def state_dict(self) -> dict[str, Any]:
         """A plain copy of the counters (containers of numbers: ``torch.load(weights_only=True)``)."""
