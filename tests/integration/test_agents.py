@@ -448,3 +448,64 @@ def test_the_single_run_entry_refuses_a_plan_of_several_agents(app_cfg, tmp_path
     with pytest.raises(ValueError, match="run_agents"):
         run_one(app_cfg("train", [*TINY, "train.agents=2"]), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_stage_stopped_by_the_keep_rule_stays_finished_on_resume(app_cfg, tmp_path):
+    """A resume of a finished run does not reopen a stage that train.keep_stop_at ended early (agent
+    1 stops at episode 5 of 10, as measured above): stacked and alone, nothing is trained or rewritten."""
+    over = [*TINY, "reading=author_code_rounds", "train.keep_at=4.5", "train.keep_stop_at=10"]
+    for name, extra in (("batched", ["train.agents=2"]), ("single", ["seed=1"])):
+        run_training(app_cfg("train", [*over, *extra]), tmp_path / name)
+        files = [p for p in (tmp_path / name).rglob("*") if p.is_file()]
+        stamps = {p: p.stat().st_mtime_ns for p in files}
+        summary = run_training(app_cfg("train", [*over, *extra, "resume=true"]), tmp_path / name)
+        stages = [a["stages"][0] for a in summary["agents"]] if extra[0].startswith("train.agents") \
+            else summary["stages"]
+        assert stages[-1]["episodes"] == 5
+        assert {p: p.stat().st_mtime_ns for p in files if p.name != "training.json"} == \
+            {p: t for p, t in stamps.items() if p.name != "training.json"}
+
+
+def test_a_raised_budget_after_a_short_last_round_trains_every_agent_on(app_cfg, tmp_path):
+    """7 episodes in rounds of 5 end on a round of 2; raised to 14, each agent needs two more rounds
+    (5 and 2), and the stack's collector serves them: each agent is its separate run raised the same way."""
+    over = [*TINY, "train.episodes=7"]
+    run_training(app_cfg("train", [*over, "train.agents=2"]), tmp_path / "batched")
+    raised = [*TINY, "train.episodes=14", "resume=true"]
+    summary = run_training(app_cfg("train", [*raised, "train.agents=2"]), tmp_path / "batched")
+    assert [a["stages"][0]["episodes"] for a in summary["agents"]] == [14, 14]
+    for seed in (0, 1):
+        run_training(app_cfg("train", [*over, f"seed={seed}"]), tmp_path / f"single{seed}")
+        run_training(app_cfg("train", [*raised, f"seed={seed}"]), tmp_path / f"single{seed}")
+        assert_same_run(tmp_path / "batched" / f"{seed}_seed:{seed}", tmp_path / f"single{seed}")
+
+
+def test_each_agent_logs_to_a_wandb_run_of_its_own(app_cfg, tmp_path, monkeypatch):
+    """logger=wandb with 2 agents: an offline run in each agent's directory, with its own returns
+    (wandb's default in a script would hand agent 1 agent 0's run)."""
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    run_training(app_cfg("train", [*TINY, "logger=wandb", "train.agents=2"]), tmp_path)
+    for d in ("0_seed:0", "1_seed:1"):
+        runs = list((tmp_path / d / "wandb").glob("offline-run-*"))
+        assert len(runs) == 1, d
+        (blob,) = [f.read_bytes() for f in runs[0].glob("run-*.wandb")]
+        assert b"train/return" in blob and f"I_1_s{d[-1]}".encode() in blob
+
+
+def test_a_refused_resume_touches_no_agents_directory(app_cfg, tmp_path):
+    """Agent 0 killed before its first checkpoint (its checkpoint removed), agent 1 with one: a resume
+    with another gamma is refused by agent 1's check before agent 0's unsaved rows are discarded."""
+    over = [*TINY, "train.agents=2"]
+
+    def kill(counters):
+        if all(c["episodes"] == 5 for c in counters):
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path, on_round=kill)
+    (tmp_path / "0_seed:0" / "checkpoint.pt").unlink()
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    with pytest.raises(ConfigError, match="agent.gamma"):
+        run_training(app_cfg("train", [*over, "agent.gamma=0.5", "resume=true"]), tmp_path)
+    assert (tmp_path / "0_seed:0" / "metrics.csv") in before
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before

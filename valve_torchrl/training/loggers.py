@@ -37,7 +37,10 @@ def _wandb(cfg: LoggerConfig, out_dir: Path, exp_name: str) -> dict[str, Any]:
     mode = os.environ.setdefault("WANDB_MODE", "offline")  # offline unless the user chose a mode
     os.environ.setdefault("WANDB_SILENT", "true")
     return {"logger_type": "wandb", "logger_name": str(out_dir), "experiment_name": exp_name,
-            "wandb_kwargs": {"offline": mode == "offline", "project": cfg.project, "log_env_packages": False}}
+            # a run of its own for each logger: N stacked agents log at once, and wandb's default in a
+            # script hands the 2nd to Nth init the first agent's run
+            "wandb_kwargs": {"offline": mode == "offline", "project": cfg.project, "log_env_packages": False,
+                             "reinit": "create_new"}}
 
 
 @LOGGERS.register("none")
