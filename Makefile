@@ -237,8 +237,9 @@ export STUDY_RUNS_wear
 # as one process, as it ran), the author's MDP (author_code_rounds) and the ablation's items 1-7 at
 # the full budget, and the whole author_code reading (all eight items, the schedule included),
 # graded and direct, 5 seeds as one batched process each (the schedule's one-sample updates are
-# the cost). In all, about 19 h of the 2 cores at the full budget. reading_author_full ran without
-# sweep=, as its arm's name in the tables says; the others with their sweep file.
+# the cost), at the full budget and at the sweeps' 0.2: about 20 h of the 2 cores in all, the
+# full-budget direct arm about 4.4 h of them. reading_author_full ran without sweep=, as its arm's
+# name in the tables says; the others with their sweep file.
 define STUDY_RUNS_reading
 reading_ablation_schedule_02 0.2 sweep=reading_ablation reading=author_schedule seed=0 train.agents=3
 reading_author_full 1.0 curriculum=graded reading=author_code_rounds seed=0 train.agents=5
@@ -248,12 +249,15 @@ reading_ablation_schedule_full 1.0 sweep=reading_ablation reading=author_schedul
 reading_ablation_schedule_full_s12 1.0 sweep=reading_ablation reading=author_schedule seed=1 train.agents=2
 reading_author_code_full 1.0 reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
 reading_author_code_direct_full 1.0 reading=author_code curriculum=direct seed=0 train.agents=5 train.agents_matmul=batched
+reading_author_code_02 0.2 reading=author_code curriculum=graded seed=0 train.agents=5 train.agents_matmul=batched
+reading_author_code_direct_02 0.2 reading=author_code curriculum=direct seed=0 train.agents=5 train.agents_matmul=batched
 endef
 export STUDY_RUNS_reading
 STUDY_ROOT ?= runs
 STUDY_DIR = $(STUDY_ROOT)/study-$*
 STUDY_JOBS ?= 2
-STUDY_EXPERIMENTS := expt1_constant,expt2_benchmark,expt5_arbitrary
+# The aggregate reads these three (analysis.study.EXPERIMENTS): not a make variable to override.
+override STUDY_EXPERIMENTS := expt1_constant,expt2_benchmark,expt5_arbitrary
 STUDY_EVAL_ARGS ?=
 # The seeds study's fronts are the clipped valve's at the default settings: the frontier step copies
 # one instead of recomputing it when its PID equals the study's PID evaluation (the same experiment).
@@ -316,7 +320,8 @@ study-frontier-%: $(STAMP) ## Study step 3 (after study-eval-X): the PI front of
 	    test -f $$d/frontier.json && continue; \
 	    if test $$valve = $(FRONT_FROM_VALVE) && test -f $(FRONT_FROM)/$$e/frontier.json && \
 	      $(STUDY_RESULTS) front-matches $(FRONT_FROM)/$$e/frontier.json $(STUDY_DIR)/eval/pid/$$valve/$$e/metrics.json; then \
-	      mkdir -p $$d && cp $(FRONT_FROM)/$$e/frontier.json $(FRONT_FROM)/$$e/frontier.csv $$d/ && \
+	      mkdir -p $$d && cp $(FRONT_FROM)/$$e/frontier.csv $$d/ && cp $(FRONT_FROM)/$$e/frontier.json $$d/frontier.json.part && \
+	      mv $$d/frontier.json.part $$d/frontier.json || exit 1; \
 	      echo "$$d: the front of $(FRONT_FROM)/$$e (its PID is the study's PID evaluation)"; \
 	    else todo=$$todo$$e,; $(call frontier_clear,$$d); fi; \
 	  done; \
