@@ -509,3 +509,24 @@ def test_a_refused_resume_touches_no_agents_directory(app_cfg, tmp_path):
         run_training(app_cfg("train", [*over, "agent.gamma=0.5", "resume=true"]), tmp_path)
     assert (tmp_path / "0_seed:0" / "metrics.csv") in before
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
+def test_an_agent_finished_before_a_kill_is_left_as_it_is_by_the_resume(app_cfg, tmp_path):
+    """Agent 1 stops at episode 5 (train.keep_stop_at, as above), the run is killed there, and the
+    resume trains agent 0 on to 10: agent 1's files are not rewritten, and both are the whole run."""
+    over = [*TINY, "reading=author_code_rounds", "train.keep_at=4.5", "train.keep_stop_at=10", "train.agents=2"]
+    run_training(app_cfg("train", over), tmp_path / "whole")
+
+    def kill(counters):
+        if counters[1]["done"]:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill)
+    done = [p for p in (tmp_path / "killed" / "1_seed:1").rglob("*") if p.is_file()]
+    stamps = {p: p.stat().st_mtime_ns for p in done}
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    assert {p: p.stat().st_mtime_ns for p in done if p.name != "training.json"} == \
+        {p: t for p, t in stamps.items() if p.name != "training.json"}
+    for d in ("0_seed:0", "1_seed:1"):
+        assert_same_run(tmp_path / "killed" / d, tmp_path / "whole" / d)

@@ -386,8 +386,10 @@ def train_agents_stage(
             streams[i].load_state(resumed["rng"])
             env_rngs[i].set_state(resumed["rng"]["env"])
             trim_scalar_logs(out_dirs[i] / "logs", states[i].episodes)  # logged again below
+    # a finished agent's metrics.csv is left as it is (a writer trims and rewrites its file), as alone
     writers = [MetricsWriter(d / "metrics.csv", metrics_columns(a.loss_names, dual is not None), keep_rows=s.episodes)
-               for d, a, s, dual in zip(out_dirs, agents, states, duals, strict=True)]
+               if not finished[i] else None
+               for i, (d, a, s, dual) in enumerate(zip(out_dirs, agents, states, duals, strict=True))]
     loggers = [make_logger(c.logger, d, f"{st.name}_s{c.seed}") if not finished[i] else None
                for i, (c, d, st) in enumerate(zip(cfgs, out_dirs, stages, strict=True))]
     bar = _progress(cfg.train.progress, stages[0].episodes, min(states[i].episodes for i in live),
