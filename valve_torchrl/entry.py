@@ -21,11 +21,9 @@ Outside a Hydra app (tests, benchmarks), call these inside one of Hydra's initia
 from __future__ import annotations
 
 import copy
-import weakref
 from typing import Any
 
 from hydra import compose
-from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf, open_dict
 
@@ -40,27 +38,17 @@ __all__ = ["agent_config", "check_app_reading", "check_reading_keeps_choices", "
            "report_config", "stability_config", "to_typed", "train_plan"]
 
 
-#: The options composed so far, per Hydra config loader (one per initialised Hydra: the app's, or a
-#: test's context, each with its own search path). A compose costs about 0.2 s, and a stacked run
-#: (``train.agents=N``) plans each agent's curriculum: the same seven grades N + 1 times.
-_COMPOSED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 def load_option(group: str, name: str, key: str) -> DictConfig:
-    """The unresolved config of option ``name`` of ``group``, as the running app composes it (a
-    fresh copy at each call).
+    """The unresolved config of option ``name`` of ``group``, as the running app composes it.
 
     ``key`` names the config key that asked for it in the error of an unknown option.
     """
-    cache = _COMPOSED.setdefault(GlobalHydra.instance().config_loader(), {})
-    if (group, name) not in cache:
-        try:  # the option alone on an empty primary config: its own defaults list resolved, nothing else
-            composed = compose(config_name=None, overrides=[f"+{group}={name}"])
-        except MissingConfigException as err:
-            options = [o for o in (err.options or []) if not o.startswith("base_")]
-            raise ConfigError(f"{key}: unknown {group} {name!r}; options are {options}") from None
-        cache[(group, name)] = OmegaConf.select(composed, group.replace("/", "."))
-    return copy.deepcopy(cache[(group, name)])
+    try:  # the option alone on an empty primary config: its own defaults list resolved, nothing else
+        composed = compose(config_name=None, overrides=[f"+{group}={name}"])
+    except MissingConfigException as err:
+        options = [o for o in (err.options or []) if not o.startswith("base_")]
+        raise ConfigError(f"{key}: unknown {group} {name!r}; options are {options}") from None
+    return OmegaConf.select(composed, group.replace("/", "."))
 
 
 def _composed_alone(override: str) -> dict[str, Any]:
@@ -149,10 +137,11 @@ def train_plan(cfg: DictConfig) -> TrainPlan:
     points = agent_points(cfg.train.agents, OmegaConf.to_container(cfg.train.axes), cfg.seed)
     if len(points) == 1 and not cfg.train.axes:
         return _train_plan(cfg)
-    runs = [_agent_run(cfg, i, point) for i, point in enumerate(points)]
+    grades: dict[str, DictConfig] = {}  # each grade composed once for all agents (a compose is ~0.2 s)
+    runs = [_agent_run(cfg, i, point, grades) for i, point in enumerate(points)]
     if len(runs) == 1:  # one point of an axis: a plain run with its values
         return runs[0].plan
-    plan = _train_plan(cfg)
+    plan = _train_plan(cfg, grades)
     plan.agents = runs
     return plan
 
@@ -168,13 +157,16 @@ def agent_config(cfg: DictConfig, values: dict) -> DictConfig:
     return agent_cfg
 
 
-def _agent_run(cfg: DictConfig, index: int, point: dict) -> AgentRun:
+def _agent_run(cfg: DictConfig, index: int, point: dict, grades: dict[str, DictConfig]) -> AgentRun:
     agent_cfg = agent_config(cfg, point)
     name = f"{index}_" + "+".join(f"{key}:{value!r}" for key, value in sorted(point.items()))
-    return AgentRun(index=index, name=name, values=dict(point), plan=_train_plan(agent_cfg))
+    return AgentRun(index=index, name=name, values=dict(point), plan=_train_plan(agent_cfg, grades))
 
 
-def _train_plan(cfg: DictConfig) -> TrainPlan:
+def _train_plan(cfg: DictConfig, grades: dict[str, DictConfig] | None = None) -> TrainPlan:
+    """``grades``: the grade options composed so far (name -> unresolved config), shared by the
+    plans of a run's agents; each stage takes a copy."""
+    grades = {} if grades is None else grades
     typed: TrainConfig = OmegaConf.to_object(cfg)
     stages = cfg.curriculum.stages
     if stages is None:
@@ -183,7 +175,9 @@ def _train_plan(cfg: DictConfig) -> TrainPlan:
         stage_cfgs = []
         for i, stage in enumerate(stages):
             staged = copy.deepcopy(cfg)  # deep: interpolations resolve against the copy's own grade
-            staged.grade = load_option("grade", stage.grade, f"curriculum.stages[{i}].grade")
+            if stage.grade not in grades:
+                grades[stage.grade] = load_option("grade", stage.grade, f"curriculum.stages[{i}].grade")
+            staged.grade = copy.deepcopy(grades[stage.grade])
             stage_cfgs.append(OmegaConf.to_object(staged))
     return TrainPlan(cfg=typed, stage_cfgs=stage_cfgs, resolved=OmegaConf.to_container(cfg, resolve=True))
 
