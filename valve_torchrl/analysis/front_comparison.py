@@ -18,8 +18,11 @@ Readings (ours, **reading**):
   refusal names both numbers. A frontier run without the PID is compared unchecked, and says so.
 - **The best PI at equal travel** is the front's IAE at RL's travel
   (:func:`valve_torchrl.analysis.frontier.interpolate`: linear in ``log10(travel)`` between two
-  members of the front). A grid's front bounds the family's true best from above: a denser grid
-  can only lower it, so "RL does not beat the front" is the firmer of the two statements.
+  members of the front, held past its largest travel). Past its largest travel the reading is a
+  member's own IAE, which a denser grid can only lower: there "RL does not beat the front" is the
+  firm statement. Between two members the line is an interpolation, not a bound (the grid
+  guarantees only the member with less travel, whose IAE is higher), so a ratio near 1 within the
+  front's travel range means "at the front's level".
 - **RL beats the best PI at equal travel** when its IAE is at most :data:`FRONT_IAE_RATIO_MAX`
   times the front's there (the findings' threshold). **Beyond the front** (the seeds aggregate)
   is the geometric statement: an IAE ratio below 1.
