@@ -425,6 +425,35 @@ def test_reset_levels_honour_base_and_high():
         assert sorted(torch.unique(torch.floor(v + 1e-9)).tolist()) == [1.0, 2.0, 3.0]
 
 
+
+@pytest.mark.parametrize("clip", [True, False])
+def test_a_rest_flow_above_the_valves_travel_rests_at_full_travel_when_it_clips(clip):
+    """Gain 0.9: 100 % of travel holds a flow of 90 at rest, and about an eighth of the drawn rest
+    flows (21..101) lie above it. A clipping valve rests at 100 % there (flow 90, the observation
+    within its spec); an unclipped valve may sit past 100 %, at y0 / k as drawn. Partial resets too."""
+    B, k = 2000, 0.9
+    env = ValveEnv(batch_size=[B], k=k, seed=3, valve_clip=clip)
+    draw = ValveEnv(batch_size=[B], seed=3)  # the same generator and draws at the default gain
+    td = env.reset()
+    draw.reset()
+    y0 = draw.engine.y_now()
+    above = y0 > 100.0 * k
+    assert 100 < int(above.sum()) < 400
+    want = torch.minimum(y0, torch.tensor(100.0 * k)) if clip else y0
+    torch.testing.assert_close(env.engine.y_now(), want, rtol=1e-12, atol=1e-9)
+    torch.testing.assert_close(env.engine.x, want / k, rtol=1e-12, atol=1e-9)
+    assert torch.equal(env.reference, draw.reference)  # the reference is as drawn
+    if clip:
+        assert env.observation_spec["valve_position"].is_in(td["valve_position"])
+        assert float(env.engine.x.max()) == 100.0
+        mask = torch.zeros(B, dtype=torch.bool)
+        mask[::2] = True
+        env._reset(TensorDict({"_reset": mask[:, None]}, batch_size=[B]))
+        assert float(env.engine.x.max()) <= 100.0 and bool((env.engine.x[mask] == 100.0).any())
+    else:
+        assert float(env.engine.x.max()) > 100.0
+
+
 # ----------------------------------------------------------------------------- per-env parameters
 def test_mixed_grades_in_one_batch_match_single_envs():
     params = [grade_params(g) for g in GRADES]

@@ -65,6 +65,7 @@ from valve_torchrl.plant.loop import LoopEngine, Plant, steps_per
 from valve_torchrl.plant.metrics import WearCounter
 from valve_torchrl.plant.nominal import NOMINAL
 from valve_torchrl.plant.signals import Disturbances, random_levels
+from valve_torchrl.plant.valve import TRAVEL_MAX
 from valve_torchrl.registry import Registry
 
 __all__ = ["ENV_RESETS", "ERROR_INTEGRALS", "WEAR_KEYS", "ValveEnv", "action_to_command", "command_to_action"]
@@ -197,6 +198,12 @@ class ValveEnv(EnvBase):
         ).to(self.device, torch.float32)
         self.command = HeldCommand(agent_dt)
         self.engine = LoopEngine(self.plant, self.command, sim_dt, max_chunk=self.substeps)
+        # The highest flow a clipping valve holds at rest, per env (gain x 100 %): a drawn rest flow
+        # above it (a plant of gain below about 1.01, as plant=loop_perturbation's unit gain) would
+        # put the valve past its travel; None where nothing caps it (the default FOPTD: 382)
+        cap = self.plant.dc_gain() * TRAVEL_MAX
+        self._rest_cap = cap if valve_clip and reset == "rest" and bool((cap < reference_base + reference_high + 1).any()) \
+            else None
         n_noise = self.episode_steps * self.substeps + 1
         self._noise_len = n_noise
         self._drawn: dict[str, torch.Tensor] = {}
@@ -336,6 +343,8 @@ class ValveEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(B).to(self.device)
         n_new = B if mask is None else int(mask.sum())
         ref, y0, drawn = self._draw_episodes(n_new, mask)
+        if self._rest_cap is not None:  # at rest at most at the valve's travel (the reference as drawn)
+            y0 = torch.minimum(y0, self._rest_cap if mask is None else self._rest_cap[mask])
         if mask is None:  # the first reset is always a full one: every env needs its draws
             self.reference, self.t_step = ref, torch.zeros_like(self.t_step)
             self._drawn = drawn
