@@ -84,20 +84,30 @@ def replay_updates(rb: TensorDictReplayBuffer, update: Callable[..., tuple], n_u
 
 
 def dump_replay(rb: TensorDictReplayBuffer) -> dict:
-    """The stored transitions as plain containers (the checkpoint's ``replay`` entry)."""
+    """The stored transitions as plain containers (the checkpoint's ``replay`` entry), in slot
+    order, with the writer's state (where the next transition goes: a buffer that has wrapped
+    overwrites its oldest slot, not slot 0) and the sampler's (a ``SamplerWithoutReplacement``'s
+    pass, for one); TorchRL's own ``state_dict`` of each."""
     n = len(rb)
     if n == 0:
         return {"size": 0}
-    return {"size": n, "data": rb.storage[torch.arange(n)].to_dict()}
+    return {"size": n, "data": rb.storage[torch.arange(n)].to_dict(), "writer": dict(rb.writer.state_dict()),
+            "sampler": dict(rb.sampler.state_dict())}
 
 
 def load_replay(rb: TensorDictReplayBuffer, dumped: dict) -> None:
+    """Put :func:`dump_replay`'s transitions back in their slots, and its writer's and sampler's
+    state (a checkpoint older than them: the writer after the transitions, as written in order)."""
     if dumped.get("size", 0) == 0:
         return
     data = TensorDict.from_dict(dumped["data"], batch_size=[dumped["size"]])
     if data.batch_size != torch.Size([dumped["size"]]):
         raise CheckpointError("checkpoint: the stored replay buffer is inconsistent")
-    rb.extend(data)
+    rb.extend(data)  # slots 0..n-1, in order: the same layout
+    if dumped.get("writer"):
+        rb.writer.load_state_dict(dumped["writer"])
+    if dumped.get("sampler"):
+        rb.sampler.load_state_dict(dumped["sampler"])
 
 
 def update_options(rb: TensorDictReplayBuffer) -> dict[str, Any]:
