@@ -21,6 +21,7 @@ Outside a Hydra app (tests, benchmarks), call these inside one of Hydra's initia
 from __future__ import annotations
 
 import copy
+import dataclasses
 from typing import Any
 
 from hydra import compose
@@ -35,7 +36,7 @@ from valve_torchrl.frontier_evaluation import FrontierPlan
 from valve_torchrl.training.plan import AgentRun, TrainPlan, agent_points
 
 __all__ = ["agent_config", "check_app_reading", "check_reading_keeps_choices", "evaluation_plan", "frontier_plan", "load_option",
-           "report_config", "stability_config", "to_typed", "train_plan"]
+           "refuse_unknown_keys", "report_config", "stability_config", "to_typed", "train_plan"]
 
 
 def load_option(group: str, name: str, key: str) -> DictConfig:
@@ -49,6 +50,31 @@ def load_option(group: str, name: str, key: str) -> DictConfig:
         options = [o for o in (err.options or []) if not o.startswith("base_")]
         raise ConfigError(f"{key}: unknown {group} {name!r}; options are {options}") from None
     return OmegaConf.select(composed, group.replace("/", "."))
+
+
+def refuse_unknown_keys(cfg: DictConfig) -> None:
+    """Refuse a key that no schema has, naming it: Hydra's ``+key=value`` adds a key to a typed
+    node, so a misspelled ``+agent.lr_actr=0.1`` would compose, pass every check and train with
+    ``agent.lr_actor`` unchanged. The nodes checked are those typed by a dataclass schema; an open
+    node (a ``dict`` field: ``agent.sampler``'s keyword arguments, ``train.axes``) takes any key."""
+    unknown: list[str] = []
+
+    def walk(node: DictConfig, path: str) -> None:
+        schema = OmegaConf.get_type(node)
+        fields = {f.name for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else None
+        for key in node.keys():
+            where = f"{path}.{key}" if path else str(key)
+            if fields is not None and key not in fields:
+                unknown.append(where)
+                continue
+            child = node._get_node(key)
+            if isinstance(child, DictConfig) and not child._is_none() and not child._is_missing():
+                walk(child, where)
+
+    walk(cfg, "")
+    if unknown:
+        raise ConfigError(f"unknown config key(s) {unknown}: no schema has them (a '+key=value' adds a key; "
+                          "check its spelling against the config groups, README 'Config groups and keys')")
 
 
 def _composed_alone(override: str) -> dict[str, Any]:
@@ -134,6 +160,7 @@ def train_plan(cfg: DictConfig) -> TrainPlan:
     its separate run, whose config is the run's with the agent's ``seed`` and axis values,
     ``train.agents=1`` and no axes (``training.plan.agent_points``).
     """
+    refuse_unknown_keys(cfg)
     points = agent_points(cfg.train.agents, OmegaConf.to_container(cfg.train.axes), cfg.seed)
     if len(points) == 1 and not cfg.train.axes:
         return _train_plan(cfg)
@@ -215,6 +242,7 @@ def _case(cfg: DictConfig, name: str) -> EvaluationCase:
 
 def evaluation_plan(cfg: DictConfig) -> EvaluationPlan:
     """Every case of an evaluation config, typed, each with its controllers."""
+    refuse_unknown_keys(cfg)
     cases = OmegaConf.to_container(cfg.cases) if cfg.get("cases") else {}
     if not cases:
         return EvaluationPlan(experiment=cfg.experiment, cases=[_case(cfg, cfg.experiment)], multi_case=False,
@@ -232,6 +260,7 @@ def evaluation_plan(cfg: DictConfig) -> EvaluationPlan:
 def frontier_plan(cfg: DictConfig) -> FrontierPlan:
     """The typed frontier config and its ``frontier.named`` controller options (not ddpg: a
     policy is overlaid through ``policies=[...]``)."""
+    refuse_unknown_keys(cfg)
     named = {}
     for i, name in enumerate(cfg.frontier.named):
         key = f"frontier.named[{i}]"
@@ -246,6 +275,7 @@ def frontier_plan(cfg: DictConfig) -> FrontierPlan:
 # ------------------------------------------------------------------------ stability, report
 def stability_config(cfg: DictConfig) -> StabilityConfig:
     """The typed stability config, its ``controller`` typed by its kind."""
+    refuse_unknown_keys(cfg)
     typed: StabilityConfig = OmegaConf.to_object(cfg)
     if cfg.controller is not None:
         typed.controller = controller_config(OmegaConf.to_container(cfg.controller, resolve=True))
@@ -253,6 +283,7 @@ def stability_config(cfg: DictConfig) -> StabilityConfig:
 
 
 def report_config(cfg: DictConfig) -> ReportConfig:
+    refuse_unknown_keys(cfg)
     return OmegaConf.to_object(cfg)
 
 
