@@ -45,6 +45,10 @@ NO_CUDA = pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has
     pytest.param("sim.device=cuda", r"^sim.device is 'cuda', but torch finds no CUDA device here", marks=NO_CUDA),
     pytest.param("env.device=cuda", r"^env.device is 'cuda', but torch finds no CUDA device here", marks=NO_CUDA),
     ("sim.device=tpu", r"^sim.device must be cpu, cuda, cuda:N or auto, got 'tpu'"),
+    # the critic's widths: refused before any stage directory exists (it was a ValueError after one)
+    ("agent.critic.action_cells=30", r"^agent.critic.action_cells must be the state path's last width, "
+                                     r"agent.critic.state_cells\[-1\] = 25"),
+    ("agent.critic.state_cells=[]", r"^agent.critic.state_cells must be a non-empty list of widths >= 1, got \[\]"),
 ])
 def test_training_refuses_before_anything_runs(override, match, app_cfg, tmp_path, monkeypatch):
     if match is None:  # the control: the same run passes the checks (stopped before its first round)
@@ -114,3 +118,11 @@ def test_evaluation_on_cuda_matches_the_cpu(app_cfg, tmp_path):
     cpu = run_evaluation(app_cfg("evaluate", EVAL), tmp_path / "cpu")
     gpu = run_evaluation(app_cfg("evaluate", [*EVAL, "sim.device=cuda"]), tmp_path / "cuda")
     assert gpu["pid"]["iae"] == pytest.approx(cpu["pid"]["iae"], rel=1e-9)
+
+
+def test_train_episodes_under_a_curriculum_is_refused_naming_the_budget_key(app_cfg, tmp_path):
+    """train.episodes is a single stage's budget: under a curriculum it was ignored (8430 episodes)."""
+    with pytest.raises(ConfigError, match=r"^train.episodes=5 sets a single stage's budget; curriculum=graded .* "
+                                          r"curriculum.budget_scale"):
+        run_training(app_cfg("train", [*TRAIN[1:], "curriculum=graded", "train.episodes=5"]), tmp_path)
+    assert not any(tmp_path.iterdir())

@@ -143,6 +143,13 @@ def validate_agent(agent: AgentConfig, exploration: ExplorationConfig) -> None:
     check_ranges(agent, "agent.")
     check_ranges(exploration, "exploration.")
     require(len(agent.actor.hidden) >= 1, "agent.actor.hidden", "a non-empty list of widths >= 1", agent.actor.hidden)
+    cells = agent.critic.state_cells
+    require(len(cells) >= 1 and all(int(c) >= 1 for c in cells), "agent.critic.state_cells",
+             "a non-empty list of widths >= 1", cells)
+    # the two paths are summed: checked here, before any run directory exists (agents.ddpg.TwoPathCritic)
+    require(agent.critic.action_cells == cells[-1], "agent.critic.action_cells",
+             f"the state path's last width, agent.critic.state_cells[-1] = {cells[-1]} (the paths are summed)",
+             agent.critic.action_cells)
     require(isinstance(agent.sampler, dict) and "_target_" in agent.sampler, "agent.sampler",
              "a mapping with a _target_ (a torchrl.data Sampler)", agent.sampler)
     require(agent.batch_size <= agent.buffer_size, "agent.batch_size",

@@ -100,6 +100,10 @@ def plan_stages(plan: TrainPlan) -> list[StageSpec]:
     cur = cfg.curriculum
     validate_train(cfg)
     check_options(cfg)
+    if cur.stages is not None and cfg.train.episodes is not None:  # it would be ignored: say so
+        raise ConfigError(f"train.episodes={cfg.train.episodes} sets a single stage's budget; curriculum="
+                          f"{cur.name} has its stages' own (curriculum.stages[i].episodes): scale them with "
+                          "curriculum.budget_scale")
     for i, stage_cfg in enumerate(plan.stage_cfgs if cur.stages is not None else ()):
         try:  # each stage's physics: the command line's keys against each grade's
             validate_train(stage_cfg)

@@ -126,7 +126,7 @@ def continue_to_budget(state, budget: int, where: str, *, may_extend: bool) -> b
         return True
     if state.episodes >= budget:
         raise ConfigError(f"resume: {where} has trained {state.episodes} episodes and its budget is now {budget} "
-                          "(train.episodes or curriculum.budget_scale); a budget may be raised on resume, not lowered "
+                          "(train.episodes of a single stage, curriculum.budget_scale of a curriculum); a budget may be raised on resume, not lowered "
                           f"to what an unfinished stage has trained or below: give more than {state.episodes}")
     return True
 
