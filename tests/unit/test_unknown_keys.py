@@ -23,11 +23,14 @@ def test_a_misspelled_added_key_is_refused_naming_it(app, overrides, key, app_cf
         app_cfg(app, overrides)
 
 
-@pytest.mark.parametrize(("app", "overrides"), [
-    ("train", ["+agent.sampler.alpha=0.7"]),            # an open node: the sampler's keyword arguments
-    ("train", ["recipe=wear_aware", "algo=sac"]),
-    ("train", ["reading=author_code", "curriculum=graded"]),
-    ("evaluate", ["experiment=expt6_perturbation"]),
+@pytest.mark.parametrize(("app", "overrides", "read", "expected"), [
+    # an open node: the sampler's keyword arguments, handed to hydra.utils.instantiate as given
+    ("train", ["+agent.sampler.alpha=0.7"], lambda p: p.cfg.agent.sampler,
+     {"_target_": "torchrl.data.RandomSampler", "alpha": 0.7}),
+    ("train", ["recipe=wear_aware", "algo=sac"], lambda p: (p.cfg.obs.kind, p.cfg.algo.name), ("history", "sac")),
+    ("train", ["reading=author_code", "curriculum=graded"], lambda p: (p.cfg.reading, len(p.stage_cfgs)),
+     ("author_code", 7)),
+    ("evaluate", ["experiment=expt6_perturbation"], lambda p: (p.experiment, len(p.cases)), ("expt6_perturbation", 2)),
 ])
-def test_the_configs_own_keys_and_open_nodes_pass(app, overrides, app_cfg):
-    app_cfg(app, overrides)
+def test_the_configs_own_keys_and_open_nodes_pass(app, overrides, read, expected, app_cfg):
+    assert read(app_cfg(app, overrides)) == expected
