@@ -200,10 +200,8 @@ class ValveEnv(EnvBase):
         self.engine = LoopEngine(self.plant, self.command, sim_dt, max_chunk=self.substeps)
         # The highest flow a clipping valve holds at rest, per env (gain x 100 %): a drawn rest flow
         # above it (a plant of gain below about 1.01, as plant=loop_perturbation's unit gain) would
-        # put the valve past its travel; None where nothing caps it (the default FOPTD: 382)
-        cap = self.plant.dc_gain() * TRAVEL_MAX
-        self._rest_cap = cap if valve_clip and reset == "rest" and bool((cap < reference_base + reference_high + 1).any()) \
-            else None
+        # put the valve past its travel (the default FOPTD's 382 caps none of the draws, 21-101)
+        self._rest_cap = self.plant.dc_gain() * TRAVEL_MAX if valve_clip and reset == "rest" else None
         n_noise = self.episode_steps * self.substeps + 1
         self._noise_len = n_noise
         self._drawn: dict[str, torch.Tensor] = {}

@@ -314,7 +314,7 @@ def train_agents_stage(
     for i, resumed in enumerate(resumed_all):
         if resumed is not None:
             check_resume(resumed, out_dirs[i] / "checkpoint.pt", config_dicts[i] if config_dicts else None)
-    restore = [_checkpoints_to_restore(d, resume, w, resumed=c)
+    restore = [_checkpoints_to_restore(d, resume, w, c)
                for d, w, c in zip(out_dirs, init_from, resumed_all, strict=True)]
     for d in out_dirs:
         d.mkdir(parents=True, exist_ok=True)

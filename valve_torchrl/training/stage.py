@@ -176,7 +176,7 @@ def train_stage(
         A finished stage may train on to a raised budget (false: a later stage started from it).
     """
     cfg, out_dir = stage.cfg, Path(out_dir)
-    resumed, warm = _checkpoints_to_restore(out_dir, resume, init_from)
+    resumed, warm = _checkpoints_to_restore(out_dir, resume, init_from, resumed_checkpoint(out_dir, resume))
     if resumed is not None:  # the same config, and its history on disk (nothing is written before)
         check_resume(resumed, out_dir / "checkpoint.pt", config_dict)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -529,15 +529,11 @@ def resumed_checkpoint(out_dir: Path, resume: bool) -> dict | None:
 
 
 def _checkpoints_to_restore(out_dir: Path, resume: bool, init_from,
-                            resumed: dict | None | bool = False) -> tuple[dict | None, dict | None]:
-    """``(resumed, warm)``: this stage's own checkpoint when resuming, else a warm start's.
-
-    ``resumed``: the checkpoint already read by :func:`resumed_checkpoint` (None: there is none);
-    False reads it here. A fresh stage refuses a directory that already holds results
-    (``guard_fresh``).
+                            resumed: dict | None) -> tuple[dict | None, dict | None]:
+    """``(resumed, warm)``: this stage's own checkpoint when resuming (``resumed``, read by
+    :func:`resumed_checkpoint`), else a warm start's. A fresh stage refuses a directory that
+    already holds results (``guard_fresh``).
     """
-    if resumed is False:
-        resumed = resumed_checkpoint(out_dir, resume)
     if resumed is None:
         if resume:
             _discard_unsaved_start(out_dir)
