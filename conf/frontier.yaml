@@ -51,6 +51,11 @@ figures: true
 threads: 1              # torch threads (1: faster than 2 on 2 shared cores for this batch)
 
 hydra:
+  output_subdir: null   # .hydra/ is written by the run_guard callback, after the no-overwrite check
+  callbacks:
+    run_guard:          # provenance, error.txt, clear errors, failed jobs listed (valve_torchrl/apps.py)
+      _target_: valve_torchrl.apps.RunGuard
+      app: frontier
   run:
     dir: runs/frontier/${experiment}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

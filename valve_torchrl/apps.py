@@ -1,4 +1,4 @@
-"""What the four Hydra apps share around their task: provenance, refusals, errors, failed jobs.
+"""What the five Hydra apps share around their task: provenance, refusals, errors, failed jobs.
 
 Each app's YAML registers :class:`RunGuard` and turns Hydra's own provenance writing off::
 
@@ -7,7 +7,7 @@ Each app's YAML registers :class:`RunGuard` and turns Hydra's own provenance wri
       callbacks:
         run_guard:
           _target_: valve_torchrl.apps.RunGuard
-          app: train            # train | evaluate | stability | report
+          app: train            # train | evaluate | stability | frontier | report
 
 Why a callback and ``output_subdir: null``: Hydra writes ``.hydra/config.yaml``, ``hydra.yaml``
 and ``overrides.yaml`` into the run directory before the task runs, so a run refused because
@@ -20,12 +20,15 @@ the three files, byte for byte what Hydra would, only where that guard lets the 
   nothing);
 - a directory with results, ``resume=false``: nothing is written; the app refuses;
 - a directory with results, ``resume=true``: the provenance of the run being continued is kept
-  (written only if it has none).
+  (written only if it has none, and never for evaluate and stability, whose resume checks the
+  results against that provenance: results without one stay without, and that check refuses them).
 
 Around every job it also:
 
-- writes ``error.txt`` into a failed multirun job's directory (any app), except for a job refused
-  because its directory holds results, whose directory is left as it was;
+- writes ``error.txt`` into a failed multirun job's directory (any app), except where the job
+  was refused (a user error, below) in a directory that already held results, which is left as it
+  was (a refused ``resume=true`` must not mark a finished run as failed); a job that succeeds
+  removes the ``error.txt`` of an earlier failure;
 - makes a user error (a bad config value, a refused directory, a missing or corrupt checkpoint or
   policy file) print its message alone, without a Python traceback, and exit non-zero;
   ``HYDRA_FULL_ERROR=1`` still raises it with its traceback (Hydra's ``CompactHydraException``);
@@ -62,7 +65,10 @@ log = logging.getLogger(__name__)
 __all__ = ["APPS", "AppError", "RunGuard", "config_differences", "results_on_disk", "run_evaluation_job",
            "run_stability_job"]
 
-APPS = ("train", "evaluate", "stability", "report")
+APPS = ("train", "evaluate", "stability", "frontier", "report")
+# The apps whose resume=true checks results against their stored .hydra/config.yaml (run_evaluation_job,
+# run_stability_job): RunGuard must not write one over results that have none.
+PROVENANCE_CHECKED = ("evaluate", "stability")
 PROVENANCE = ("config.yaml", "hydra.yaml", "overrides.yaml")
 FAILED_DIR = ".failed_jobs"  # in a multirun's sweep directory, while it runs: one file per failed job
 
@@ -104,6 +110,10 @@ def results_on_disk(app: str, cfg: DictConfig, out_dir: str | Path) -> list[str]
         from valve_torchrl.stability_run import FIGURE_FILES, RESULT_FILES
 
         names = [*RESULT_FILES, *FIGURE_FILES]
+    elif app == "frontier":
+        from valve_torchrl.frontier_evaluation import RESULT_FILES
+
+        names = list(RESULT_FILES)
     else:  # the report writes into its targets, each run logging into a fresh directory
         names = []
     return [n for n in names if (out_dir / n).exists()]
@@ -137,7 +147,7 @@ class RunGuard(Callback):
     Parameters
     ----------
     app : str
-        ``train``, ``evaluate``, ``stability`` or ``report``: whose results guard the directory.
+        One of :data:`APPS`: whose results guard the directory.
     subdir : str
         Where the provenance goes, relative to the run directory (Hydra's ``.hydra``).
     """
@@ -148,12 +158,15 @@ class RunGuard(Callback):
         self.app, self.subdir = app, subdir
         self.sweep_dir: str | None = None  # set in the main process, carried to the jobs
         self._reported = False
+        self._held_results: set[str] = set()  # the output dirs of this process's jobs that held results at their start
 
     # ---- single jobs (in the process that runs the job: the main one, or a launcher's worker)
     def on_job_start(self, config: DictConfig, **kwargs: Any) -> None:
         out_dir = Path(config.hydra.runtime.output_dir)
         resume = bool(config.get("resume", False))
         found = results_on_disk(self.app, config, out_dir)
+        if found:
+            self._held_results.add(str(out_dir))
         if found and not resume:
             log.info("%s holds %s: the run is refused and its provenance left as it was", out_dir, found)
             return
@@ -162,12 +175,16 @@ class RunGuard(Callback):
         if found and (out_dir / self.subdir / "config.yaml").exists():  # resume=true over results
             log.info("resume: keeping the provenance of the run being continued (%s); this invocation's "
                      "overrides: %s", out_dir / self.subdir, list(config.hydra.overrides.task))
+        elif found and self.app in PROVENANCE_CHECKED:
+            log.info("resume: %s holds %s without provenance; none is written, so the app's check refuses them",
+                     out_dir, found)
         else:  # no results here: whatever .hydra/ an attempt left describes nothing on disk
             write_provenance(config, out_dir, self.subdir)
-        (out_dir / "error.txt").unlink(missing_ok=True)  # a failure this run replaces
 
     def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: Any) -> None:
         if job_return.status != JobStatus.FAILED:
+            if job_return.status == JobStatus.COMPLETED:  # a failure this run replaced
+                (Path(config.hydra.runtime.output_dir) / "error.txt").unlink(missing_ok=True)
             return
         # The getter re-raises a failed job's exception; the field holds it.
         exc = job_return._return_value
@@ -185,7 +202,10 @@ class RunGuard(Callback):
     def _record_failure(self, config: DictConfig, exc: BaseException) -> None:
         out_dir = Path(config.hydra.runtime.output_dir)
         text = f"{type(exc).__name__}: {exc}"
-        if not isinstance(exc, RunDirError):  # a refused job's directory is left as it was
+        # A job refused in a directory that held results leaves it as it was (a refused resume of a
+        # finished run is not a failure of that run); a refused directory is always left alone.
+        refused = isinstance(exc, RunDirError) or (str(out_dir) in self._held_results and isinstance(exc, _user_errors()))
+        if not refused:
             atomic_write_text(out_dir / "error.txt",
                               text + "\n\n" + "".join(traceback.format_exception(exc)))
         sweep_dir = Path(self.sweep_dir or str(config.hydra.sweep.dir))

@@ -1,4 +1,4 @@
-"""The four apps from the command line: refused re-runs, clear errors, failed jobs, resume.
+"""The five apps from the command line: refused re-runs, clear errors, failed jobs, resume.
 
 Every test runs the real command line in a subprocess (what a user types), and each run exits
 early or simulates a few seconds, so the file stays cheap. ``valve_torchrl.apps.RunGuard`` is
@@ -55,6 +55,7 @@ PROVENANCE = {".hydra/config.yaml": "seed: 7  # the run that made these results\
     pytest.param("evaluate", {"metrics.json": "{}\n", "trace.csv": "t\n"}, ["experiment=expt1_constant"],
                  marks=pytest.mark.slow),
     pytest.param("stability", {"stability.json": "{}\n"}, ["controller=pid"], marks=pytest.mark.slow),
+    ("frontier", {"frontier.json": "{}\n", "frontier.csv": "Kp\n"}, ["experiment=expt1_constant"]),
 ])
 def test_a_refused_rerun_leaves_results_and_provenance_as_they_were(name, results, args, tmp_path):
     """Hydra writes .hydra/ before the task runs; here it is written only where the run goes on."""
@@ -74,12 +75,24 @@ def test_a_refused_rerun_leaves_results_and_provenance_as_they_were(name, result
     pytest.param("train", ["sim.dt=-1"], "ConfigError: sim.dt must be > 0 s, got -1.0", marks=pytest.mark.slow),
     pytest.param("stability", ["controller=pid", "sim.dt=-1"], "ConfigError: sim.dt must be > 0 s, got -1.0",
                  marks=pytest.mark.slow),
+    ("frontier", ["experiment=expt1_constant", "sim.dt=-1"], "ConfigError: sim.dt must be > 0 s, got -1.0"),
 ])
 def test_a_config_error_prints_its_message_without_a_traceback(name, args, message, tmp_path):
     res = app(name, *(a.format(tmp=tmp_path) for a in args), f"hydra.run.dir={tmp_path / 'run'}")
     assert res.returncode == 1
     assert message.format(tmp=tmp_path) in res.stderr
     assert "Traceback" not in res.stderr
+
+
+def test_resume_over_results_without_provenance_is_refused_and_writes_none(tmp_path):
+    """RunGuard used to write this invocation's .hydra/ first, so that resume took the results as its own."""
+    run_dir = tmp_path / "run"
+    before = plant(run_dir, {"metrics.json": "{}\n", "trace.csv": "t\n"})
+    res = app("evaluate", "experiment=expt1_constant", "figures=false", "resume=true", f"hydra.run.dir={run_dir}")
+    assert res.returncode == 1
+    assert "holds results but no .hydra/config.yaml" in res.stderr and "Traceback" not in res.stderr
+    after = snapshot(run_dir)
+    assert set(after) - set(before) == {"evaluate.log"} and {k: after[k] for k in before} == before
 
 
 def test_hydra_full_error_still_shows_the_traceback(tmp_path):

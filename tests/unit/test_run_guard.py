@@ -178,3 +178,64 @@ def test_a_figure_cut_by_a_kill_is_not_a_finished_result(tmp_path):
     (tmp_path / "doc.json").write_text("{}")
     assert whole_file(tmp_path / "whole.png") and whole_file(tmp_path / "doc.json")
     assert not whole_file(tmp_path / "cut.png") and not whole_file(tmp_path / "absent.png")
+
+
+def _job_cfg(out, num, resume):
+    return OmegaConf.create({"resume": resume, "cases": {},
+                             "hydra": {"mode": RunMode.MULTIRUN, "output_subdir": None, "runtime": {"output_dir": str(out)},
+                                       "job": {"num": num}, "sweep": {"dir": str(out.parent)},
+                                       "overrides": {"task": ["resume=true"]}}})
+
+
+def test_a_refused_resume_of_a_finished_job_leaves_no_error_txt(tmp_path):
+    """A user error in a directory that held results (a bad value given to resume=true over a finished
+    multirun) leaves it as it was; the same error in a fresh directory is recorded in error.txt."""
+    finished, fresh = tmp_path / "0", tmp_path / "1"
+    (finished / ".hydra").mkdir(parents=True)
+    (finished / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    (finished / "metrics.json").write_text("{}\n")
+    fresh.mkdir()
+    before = _files(finished)
+    guard = RunGuard("evaluate")
+    guard.on_multirun_start(OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}}))
+    for num, out in enumerate((finished, fresh)):
+        cfg = _job_cfg(out, num, resume=True)
+        if out is finished:
+            guard.on_job_start(cfg)  # keeps the finished run's provenance; writes nothing
+        guard.on_job_end(cfg, _failed(ConfigError("sim.duration must be > 0 s, got -5.0"), RunMode.MULTIRUN)[0])
+    assert _files(finished) == before
+    assert (fresh / "error.txt").read_text().startswith("ConfigError: sim.duration must be > 0 s")
+    assert [f["num"] for f in guard.report_failures()] == [0, 1]  # both are still listed as failed
+
+
+def test_a_job_that_succeeds_removes_an_earlier_error_txt(tmp_path):
+    out = tmp_path / "0"
+    out.mkdir()
+    (out / "error.txt").write_text("ConfigError: an earlier attempt\n")
+    guard = RunGuard("evaluate")
+    guard.on_job_end(_job_cfg(out, 0, resume=False), JobReturn(status=JobStatus.COMPLETED))
+    assert not (out / "error.txt").exists()
+
+
+def test_the_frontier_app_is_guarded_by_its_own_results(compose_cfg, tmp_path):
+    from valve_torchrl.frontier_evaluation import RESULT_FILES
+
+    cfg = compose_cfg("frontier", ["experiment=expt1_constant"])
+    assert results_on_disk("frontier", cfg, tmp_path) == []
+    (tmp_path / "frontier.csv").write_text("an earlier front\n")
+    (tmp_path / ".frontier.partial.json").write_text("{}")  # a partial file is not a result
+    assert results_on_disk("frontier", cfg, tmp_path) == ["frontier.csv"] and "frontier.csv" in RESULT_FILES
+
+
+@pytest.mark.parametrize("app", ["train", "evaluate", "stability", "frontier", "report"])
+def test_every_app_registers_the_guard_for_its_own_results(app):
+    """Hydra's own provenance writing is off and RunGuard, named for the app, writes it instead."""
+    import yaml
+
+    from valve_torchrl.apps import APPS
+    from valve_torchrl.config import CONF_DIR
+
+    hydra = yaml.safe_load((CONF_DIR / f"{app}.yaml").read_text())["hydra"]
+    assert hydra["output_subdir"] is None
+    guard = hydra["callbacks"]["run_guard"]
+    assert guard == {"_target_": "valve_torchrl.apps.RunGuard", "app": app} and app in APPS
