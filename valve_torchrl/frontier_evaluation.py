@@ -194,10 +194,12 @@ def batch_segment_steps(batch: int, segment_steps: int, max_elements: int) -> in
     return max(1, min(segment_steps, max_elements // batch, cap))
 
 
-def evaluate_single(cfg: FrontierConfig, ctrl_cfg, policy: str | None = None) -> dict[str, float]:
-    """SPEC metrics of one controller alone (the evaluation app's ``simulate`` call, ``B = 1``)."""
+def evaluate_single(cfg: FrontierConfig, ctrl_cfg, policy: str | None = None, controller=None) -> dict[str, float]:
+    """SPEC metrics of one controller alone (the evaluation app's ``simulate`` call, ``B = 1``);
+    ``controller``: one already built from ``ctrl_cfg`` (fresh: nothing has run it)."""
     h, device = cfg.sim.dt, resolve_device(cfg.sim.device)
-    controller = make_controller(ctrl_cfg, h, policy=policy, plant=cfg.plant)
+    if controller is None:
+        controller = make_controller(ctrl_cfg, h, policy=policy, plant=cfg.plant)
     result = simulate(make_plant(cfg.plant, cfg.valve, h, batch=1, device=device), controller,
                       make_reference(cfg.reference), make_disturbances(cfg.noise), **_sim_kwargs(cfg),
                       segment_steps=cfg.sim.segment_steps, trace=False)
@@ -243,6 +245,10 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
     spec = typed.frontier
     model = plant_foptd(typed.plant.kind, typed.plant.k, typed.plant.T, typed.plant.L)
     named_cfgs = plan.named
+    # Each policy file is loaded (and its input and output shapes checked) before the batch runs, so a
+    # corrupt or mismatched one is refused at once, not after the members' simulation.
+    policy_cfgs = [PolicyControllerConfig(name=f"policy_{i}", path=path, dt=None) for i, path in enumerate(typed.policies)]
+    policy_ctrls = [make_controller(c, typed.sim.dt, plant=typed.plant) for c in policy_cfgs]
 
     # Create the members and run them in one batch
     params = members(spec, typed.seed)
@@ -280,8 +286,8 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
         sm = evaluate_gains(typed, simc["Kp"], simc["Ki"], simc["Kd"])
         named["simc"] = [placed({"tau_c": float(t), "Kp": float(simc["Kp"][j]), "Ki": float(simc["Ki"][j]),
                                  **_metrics_rows(sm)[j]}) for j, t in enumerate(spec.simc_tau_c)]
-    for i, path in enumerate(typed.policies):
-        m = evaluate_single(typed, PolicyControllerConfig(name=f"policy_{i}", path=path, dt=None))
+    for i, (path, c, ctrl) in enumerate(zip(typed.policies, policy_cfgs, policy_ctrls, strict=True)):
+        m = evaluate_single(typed, c, controller=ctrl)
         named[f"policy_{i}"] = {"path": path, **_policy_meta(path, i), **placed(m)}
 
     result = {

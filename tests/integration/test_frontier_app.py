@@ -117,6 +117,24 @@ def test_bad_input_names_the_key_and_writes_nothing(overrides, match, app_cfg, t
     assert not out.exists()
 
 
+def test_a_corrupt_policy_is_refused_before_the_members_run(app_cfg, tmp_path, monkeypatch):
+    """The policy files are loaded first: a bad one used to be found after the whole batch ran."""
+    from valve_torchrl import frontier_evaluation
+    from valve_torchrl.controllers.policy import PolicyError
+
+    bad = tmp_path / "policy.pt"
+    bad.write_bytes(b"not a TorchScript archive")
+
+    def batch(*args, **kwargs):
+        raise AssertionError("the members ran before the policy file was checked")
+
+    monkeypatch.setattr(frontier_evaluation, "evaluate_gains", batch)
+    out = tmp_path / "run"
+    with pytest.raises(PolicyError, match=str(bad)):
+        run_frontier(app_cfg("frontier", [*SHORT, *GRID, f"policies=[{bad}]"]), out)
+    assert not out.exists()
+
+
 def test_existing_results_are_never_overwritten(app_cfg, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
