@@ -12,6 +12,8 @@ and ``evaluation.run_evaluation`` call those checks before anything runs.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from valve_torchrl.config.ranges import check_numbers, check_ranges, check_value, range_of
@@ -166,6 +168,17 @@ def _validate_schedule(cfg: TrainConfig) -> None:
              f"large enough for one update per collector batch of {frames} frames (env.num_envs x "
              f"agent.collect_steps): round(agent.utd x {frames}) is 0, so the agent would never learn; "
              f"above {0.5 / frames:.3g}", a.utd)
+    # A batch does round(utd x its stored frames) updates (training.stage), so a full batch's rate is
+    # the one asked for only when that product is whole: 0.6 on one env and one step would train at 1.0.
+    # (A batch short of frames, after a termination or in a stage's last, smaller round, rounds its own.)
+    per_batch = a.utd * frames
+    whole = round(per_batch)
+    near = sorted({max(1, math.floor(per_batch)), math.ceil(per_batch)})
+    require(math.isclose(per_batch, whole, rel_tol=1e-9, abs_tol=1e-9), "agent.utd",
+             f"a whole number of updates per full collector batch of {frames} frames (env.num_envs x "
+             f"agent.collect_steps), since updates come whole: agent.utd x {frames} = {per_batch:.6g} would "
+             f"train at {whole / frames:.6g} updates per frame; e.g. "
+             + " or ".join(f"{k / frames:.6g}" for k in near), a.utd)
 
 
 def _validate_validation_step(cfg: TrainConfig) -> None:
