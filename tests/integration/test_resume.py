@@ -91,6 +91,22 @@ def test_resume_may_change_the_safe_keys_and_stays_bit_identical(app_cfg, tmp_pa
     assert rows(tmp_path / "whole" / "metrics.csv") == rows(tmp_path / "killed" / "metrics.csv")
 
 
+def test_a_resume_inside_the_random_warm_up_stays_bit_identical(app_cfg, tmp_path):
+    """The collector's warm-up counts every env's frames; the resume used to subtract the stored ones,
+    fewer after a terminated episode, so it took random actions for longer than the whole run did."""
+    over = ["grade=I_1", "env.num_envs=4", "agent.batch_size=8", "agent.compile=false", "train.progress=false",
+            "logger=none", "train.episodes=16", "train.checkpoint_every=4", "train.validate_every=100",
+            "reward.max_flow=150", "agent.warmup_frames=1800"]  # 3 rounds of 4 envs x 150 steps
+    run_training(app_cfg("train", over), tmp_path / "whole")
+    with pytest.raises(Interrupt):
+        run_training(app_cfg("train", over), tmp_path / "killed", on_round=kill_at(8))
+    counters = load_checkpoint(tmp_path / "killed" / "checkpoint.pt")["counters"]
+    assert counters["rounds"] == 2 and counters["frames"] < 2 * 4 * 150  # a termination before the kill
+    run_training(app_cfg("train", [*over, "resume=true"]), tmp_path / "killed")
+    assert rows(tmp_path / "whole" / "metrics.csv") == rows(tmp_path / "killed" / "metrics.csv")
+    same_params(tmp_path / "whole" / "checkpoint.pt", tmp_path / "killed" / "checkpoint.pt")
+
+
 # ------------------------------------------------------------------------- the budget
 def test_raising_the_budget_on_resume_trains_on_to_it(app_cfg, tmp_path, caplog):
     run_training(app_cfg("train", [*TINY, "train.episodes=40"]), tmp_path / "whole")

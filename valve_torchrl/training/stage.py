@@ -211,7 +211,10 @@ def train_stage(
     # Create the collector, the loggers and the update
     collector = make_collector(env, agent.policy, cfg.agent.collect_steps, cfg.env.episode_steps,
                                rounds_left=_rounds(stage.episodes - state.episodes, cfg.env.num_envs),
-                               warmup_frames=max(0, cfg.agent.warmup_frames - state.frames))
+                               # the random warm-up counts the collector's frames (every env's, every
+                               # step's: state.rounds whole rounds so far), not the stored ones
+                               warmup_frames=max(0, cfg.agent.warmup_frames
+                                                 - state.rounds * cfg.env.num_envs * cfg.env.episode_steps))
     publish = weight_publisher(collector, agent.policy)
     if resumed is not None:  # after the collector's own first reset, as in the uninterrupted run
         torch.set_rng_state(resumed["rng"]["torch"])
