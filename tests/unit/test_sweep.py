@@ -162,6 +162,28 @@ def test_tuned_agent_text():
         render_tuned_agent({}, 1.0, "ddpg_paper", "x")
 
 
+def test_a_tuned_nested_key_is_written_nested_and_composes(tmp_path):
+    """agent.caps.lambda_t used to be written as the flat key caps.lambda_t, which agent=tuned refused."""
+    import shutil
+
+    from valve_torchrl.config import CONF_DIR
+
+    text = render_tuned_agent({"agent.lr_actor": 3e-4, "agent.caps.lambda_t": 0.5, "agent.caps.lambda_s": 2.0},
+                              1.0, "ddpg_paper", "runs/x")
+    doc = yaml.safe_load(text)
+    assert doc["lr_actor"] == 3e-4 and doc["caps"] == {"lambda_t": 0.5, "lambda_s": 2.0} and "caps.lambda_t" not in doc
+    conf = tmp_path / "conf"
+    shutil.copytree(CONF_DIR, conf)
+    (conf / "agent" / "tuned.yaml").write_text(text)
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+            cfg = compose(config_name="train", overrides=["agent=tuned"])
+    finally:
+        GlobalHydra.instance().clear()
+    assert (cfg.agent.caps.lambda_t, cfg.agent.caps.lambda_s, cfg.agent.lr_actor) == (0.5, 2.0, 3e-4)
+
+
 def test_job_threads(monkeypatch):
     monkeypatch.setattr("os.cpu_count", lambda: 8)
 

@@ -45,7 +45,12 @@ def render_tuned_agent(best_params: Mapping[str, Any], best_value: float, base: 
         raise ValueError(f"the search tuned {other}, which agent=tuned cannot carry: search agent.* keys only")
     if not best_params:
         raise ValueError("the search's best trial has no agent.* parameters")
-    values = {k[len(PREFIX):]: v for k, v in best_params.items()}
+    # A nested key (agent.caps.lambda_t) is written nested: a flat "caps.lambda_t" key is no field of
+    # the agent's schema, so agent=tuned would fail to compose
+    nested = OmegaConf.create({})
+    for k, v in best_params.items():
+        OmegaConf.update(nested, k[len(PREFIX):], v, force_add=True)
+    values = OmegaConf.to_container(nested)
     header = (f"# Written by the hyperparameter search ({source}) on {datetime.date.today()}:\n"
               f"# its best trial, validation IAE {best_value:.6g}. Run the search again and\n"
               f"# `make tune-accept SEARCH=<its directory>` to replace it.\n")
