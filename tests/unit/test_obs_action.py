@@ -424,13 +424,20 @@ def test_a_policy_file_with_an_unknown_or_inconsistent_declaration_is_refused(tm
         def forward(self, obs):
             return self.inner(obs)
 
-    for attrs, message in [({"obs_kind": "sensor_fusion"}, r"obs.kind must be one of \[.*\], got 'sensor_fusion'"),
+    for i, (attrs, message) in enumerate([({"obs_kind": "sensor_fusion"}, r"obs.kind must be one of \[.*\], got 'sensor_fusion'"),
                            ({"action_kind": "jerk"}, r"action.kind must be one of"),
                            ({"obs_keys": ["y", "e", "x"]}, r"obs_keys: the policy declares \['y', 'e', 'x'\]"),
                            # int() would read 2.5 as 2 pairs, a policy of 7 inputs that was not declared
                            ({"obs_kind": "history", "obs_k": 2.5}, r"obs_k: the policy declares 2.5, which is not a whole"),
-                           ({"obs_kind": "history", "obs_k": float("inf")}, r"obs_k: the policy declares inf, which")]:
-        bad = tmp_path / f"bad_{len(message)}.pt"
+                           ({"obs_kind": "history", "obs_k": float("inf")}, r"obs_k: the policy declares inf, which"),
+                           # a residual without its PI's gains (a missing gain reads 0), or with broken ones,
+                           # used to load and run the residual alone, or a bang-bang PI
+                           *(({"action_kind": "residual_pi", "action_delta_max": 8.0, "action_Kp": kp, "action_Ki": ki},
+                              rf"residual_pi needs the PI's gains finite and > 0 .*, got {name} = {bad}")
+                             for kp, ki, name, bad in [(0.0, 0.0, "Kp", "0.0"), (float("inf"), 0.02, "Kp", "inf"),
+                                                       (-2.04, -0.0254, "Kp", "-2.04"), (2.04, float("nan"), "Ki", "nan"),
+                                                       (2.04, 0.0, "Ki", "0.0")])]):
+        bad = tmp_path / f"bad_{i}.pt"
         torch.jit.save(torch.jit.script(Renamed(**attrs)), str(bad))
         with pytest.raises(PolicyError, match=rf"policy: {bad} declares an observation or action .*{message}"):
             load_policy(bad)

@@ -48,6 +48,8 @@ The training env (``envs.ValveEnv``) and ``controllers.policy.PolicyController``
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from valve_torchrl.plant.valve import TRAVEL_MAX, TRAVEL_MIN
@@ -153,6 +155,11 @@ class ResidualPI(ActionMap):
         super().__init__(_check_delta_max(self.kind, delta_max), Kp, Ki)
         if Kp is None or Ki is None:
             raise ConfigError("action=residual_pi needs the PI's gains (action.tau_c and the plant's FOPTD model)")
+        for name, gain in (("Kp", Kp), ("Ki", Ki)):
+            # SIMC's gains are finite and > 0; a file's missing gain reads 0, which would drop the PI silently
+            if not (math.isfinite(float(gain)) and float(gain) > 0):
+                raise ConfigError(f"action=residual_pi needs the PI's gains finite and > 0 (SIMC's, from action.tau_c "
+                                  f"and the plant's FOPTD model), got {name} = {gain!r}")
         self.Kp, self.Ki = float(Kp), float(Ki)
         self.gain = self.delta_max
 
