@@ -56,6 +56,7 @@ from valve_torchrl.config import (
 )
 from valve_torchrl.controllers import make_controller
 from valve_torchrl.controllers.pid import PID
+from valve_torchrl.controllers.policy import valve_mismatch
 from valve_torchrl.controllers.tuning import plant_foptd, simc_pi
 from valve_torchrl.io import atomic_write_json, atomic_write_text, guard_fresh
 from valve_torchrl.plant.metrics import METRIC_KEYS
@@ -249,6 +250,10 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
     # corrupt or mismatched one is refused at once, not after the members' simulation.
     policy_cfgs = [PolicyControllerConfig(name=f"policy_{i}", path=path, dt=None) for i, path in enumerate(typed.policies)]
     policy_ctrls = [make_controller(c, typed.sim.dt, plant=typed.plant) for c in policy_cfgs]
+    for c, ctrl in zip(policy_cfgs, policy_ctrls, strict=True):
+        other_valve = valve_mismatch(ctrl, typed.valve.clip, typed.valve.boundary)
+        if other_valve:  # allowed (a study reads a policy on both valves), never silent
+            log.warning("%s %s (%s): %s", typed.experiment, c.name, c.path, other_valve)
 
     # Create the members and run them in one batch
     params = members(spec, typed.seed)

@@ -105,7 +105,7 @@ def test_the_publisher_calls_the_collector_when_it_acts_through_a_copy():
     assert called == [1]
 
 
-def test_the_first_agent_above_keep_at_is_kept_in_policy_pt_and_the_checkpoint(app_cfg, tmp_path):
+def test_the_first_agent_above_keep_at_is_kept_in_policy_pt_and_the_checkpoint(app_cfg, tmp_path, caplog):
     # keep_at below any return: the agent after episode 1 is kept; three episodes in all.
     over = [*AUTHOR, "train.episodes=3", "train.keep_at=-1e9", "train.keep_stop_at=null"]
     summary = run_training(app_cfg("train", over), tmp_path)
@@ -131,6 +131,21 @@ def test_the_first_agent_above_keep_at_is_kept_in_policy_pt_and_the_checkpoint(a
     sig = ckpt["signature"]
     assert (sig["action_low"], sig["action_high"]) == (-math.inf, math.inf)
     assert sig["obs_loc"] == [0.0, 0.0, 0.0] and sig["obs_scale"] == [1.0, 1.0, 1.0]
+
+    # The file declares the valve it was trained on (the author's: no clip, the zero boundary), and so
+    # does its rebuild; an evaluation on another valve says so, one on the same valve does not
+    rebuilt = load_checkpoint_policy(tmp_path / "checkpoint.pt")
+    for module in (policy, rebuilt):
+        assert (module.valve_clip, module.valve_boundary) == (False, "zero")
+    warned = "the policy was trained on the valve with valve.clip=False valve.boundary=zero, and runs here on " \
+             "valve.clip=True valve.boundary=stick"
+    for reading, expect in (("paper_text", True), ("author_code", False)):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="valve_torchrl.evaluation"):
+            run_evaluation(app_cfg("evaluate", [f"reading={reading}", "experiment=expt1_constant", "controller=ddpg",
+                                                f"policy={tmp_path / 'policy.pt'}", "sim.duration=20", "figures=false"]),
+                           tmp_path / f"eval_{reading}")
+        assert (warned in caplog.text) is expect, (reading, caplog.text)
 
 
 def test_the_stage_stops_when_the_running_mean_reaches_keep_stop_at(app_cfg, tmp_path):

@@ -488,3 +488,14 @@ def test_bad_obs_and_action_configs_name_the_key(obs, action, message):
 def test_residual_pi_on_a_plant_without_delay_needs_a_tau_c():
     with pytest.raises(ConfigError, match=r"action.tau_c must be > 0 s"):
         policy_io(ObsConfig(), ActionConfig(kind="residual_pi", delta_max=5.0, tau_c=None), PlantConfig(L=0.0))
+
+
+def test_a_policy_file_without_a_valve_declaration_is_read_on_any_valve(tmp_path):
+    """Files from before valve_clip and valve_boundary were declared: nothing to compare, no warning."""
+    from valve_torchrl.controllers.policy import valve_mismatch
+
+    path, *_ = _export(tmp_path / "policy.pt", PolicyIO())
+    ctrl = PolicyController(load_policy(path))
+    assert not hasattr(ctrl.module, "valve_clip")
+    assert valve_mismatch(ctrl, True, "stick") is None and valve_mismatch(ctrl, False, "zero") is None
+    assert valve_mismatch(PID(1.0, 0.01, 0.0, 0.0114, 1.0), False, "zero") is None  # no policy file

@@ -10,7 +10,11 @@ and declares what it was trained with, as module attributes the evaluation reads
   nonlinearity; the action is clipped to the bounds, as the env clips it, a no-op when unbounded);
 - ``command_map``: ``affine`` (``u = 50 (a + 1)``) or ``identity`` (``u = a``, the action in %);
 - ``obs_norm``: whether ``loc``/``scale`` normalise the observation (false: they are 0 and 1);
-- ``error_integral``: ``continuous`` or ``euler``, the ``int e`` the policy must be fed.
+- ``error_integral``: ``continuous`` or ``euler``, the ``int e`` the policy must be fed;
+- ``valve_clip`` (bool) and ``valve_boundary`` (``stick`` or ``zero``): the valve it was trained on
+  (files from before they were declared have neither). The evaluation may read a policy on another
+  valve (the reading study reads the author's policies clipped, on purpose); it says so in its log
+  (``controllers.policy.valve_mismatch``).
 
 Files written before these attributes existed are the paper's reading: ``tanh``, ``affine``,
 normalised, ``continuous`` (``controllers.policy.declared``).
@@ -52,14 +56,15 @@ __all__ = ["ExportedPolicy", "deterministic_body", "export_face", "export_policy
 _FACE_DEFAULTS = {"actor_head": "tanh", "command_map": "affine", "obs_norm": True, "error_integral": "continuous"}
 
 
-def export_face(signature: dict, io: PolicyIO | None = None) -> dict:
+def export_face(signature: dict, io: PolicyIO | None = None, valve: tuple[bool, str] | None = None) -> dict:
     """The export face's keywords (``loc``, ``scale``, ``bounds``, the declarations and ``io``) from a
-    training signature (``training.stage.network_signature``) and the run's ``PolicyIO`` (default:
-    the paper's), for :func:`exported_module`."""
+    training signature (``training.stage.network_signature``), the run's ``PolicyIO`` (default: the
+    paper's) and its valve ``(valve.clip, valve.boundary)`` (None: not declared), for
+    :func:`exported_module`."""
     sig = {**_FACE_DEFAULTS, **signature}
     return {"loc": sig["obs_loc"], "scale": sig["obs_scale"], "bounds": (float(sig["action_low"]), float(sig["action_high"])),
             "head": sig["actor_head"], "command_map": sig["command_map"], "obs_norm": bool(sig["obs_norm"]),
-            "error_integral": sig["error_integral"], "io": io or PolicyIO()}
+            "error_integral": sig["error_integral"], "io": io or PolicyIO(), "valve": valve}
 
 
 class ExportedPolicy(nn.Module):
@@ -74,7 +79,7 @@ class ExportedPolicy(nn.Module):
 
     def __init__(self, mlp: nn.Sequential, loc, scale, low, high, agent_dt: float, head: str = "tanh",
                  command_map: str = "affine", obs_norm: bool = True, error_integral: str = "continuous",
-                 io: PolicyIO | None = None, tanh_limit: float = 1.0):
+                 io: PolicyIO | None = None, tanh_limit: float = 1.0, valve: tuple[bool, str] | None = None):
         super().__init__()
         io = io or PolicyIO()
         self.mlp = mlp
@@ -96,6 +101,8 @@ class ExportedPolicy(nn.Module):
             self.u_gain, self.u_shift = float(amap.gain), float(amap.shift)
         for name, value in io.attributes().items():
             setattr(self, name, value)
+        if valve is not None:  # the valve trained on (module docstring); undeclared: no attribute
+            self.valve_clip, self.valve_boundary = bool(valve[0]), str(valve[1])
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         a = self.mlp((obs - self.loc) / self.scale)
@@ -139,13 +146,15 @@ def deterministic_body(actor) -> tuple[list[nn.Module], float]:
 
 def exported_module(actor, loc, scale, action_spec, agent_dt: float, io: PolicyIO | None = None, *,
                     head: str = "tanh", command_map: str = "affine", obs_norm: bool = True,
-                    error_integral: str = "continuous", bounds: tuple[float, float] | None = None) -> ExportedPolicy:
+                    error_integral: str = "continuous", bounds: tuple[float, float] | None = None,
+                    valve: tuple[bool, str] | None = None) -> ExportedPolicy:
     """A detached copy of the actor's deterministic path behind the export face (a plain, scriptable module).
 
     ``loc`` and ``scale`` are the observation's full normalisation (``PolicyIO.norm``, or the
     identity); ``io`` (default: the paper's) is declared on the module. ``bounds`` are the action
     bounds to clamp or scale to (``envs.commands.CommandMap.export_bounds``; ``-inf, inf`` for an
-    unbounded spec); None reads them from the bounded ``action_spec``.
+    unbounded spec); None reads them from the bounded ``action_spec``. ``valve``: the
+    ``(valve.clip, valve.boundary)`` trained on, declared on the module (None: not declared).
     """
     layers, tanh_limit = deterministic_body(actor)
     if tanh_limit < 1.0 and head != "tanh":
@@ -155,7 +164,8 @@ def exported_module(actor, loc, scale, action_spec, agent_dt: float, io: PolicyI
         p.requires_grad_(False)
     low, high = (action_spec.space.low, action_spec.space.high) if bounds is None else bounds
     return ExportedPolicy(plain, loc, scale, low, high, agent_dt, head=head, command_map=command_map,
-                          obs_norm=obs_norm, error_integral=error_integral, io=io, tanh_limit=tanh_limit)
+                          obs_norm=obs_norm, error_integral=error_integral, io=io, tanh_limit=tanh_limit,
+                          valve=valve)
 
 
 def export_policy(actor, loc, scale, action_spec, agent_dt: float, path: str | Path, io: PolicyIO | None = None,

@@ -82,9 +82,13 @@ def policy_from_checkpoint(state: dict[str, Any], path: str | Path = "<checkpoin
     if agent_dt is None:
         raise CheckpointError(f"checkpoint: {path} stores no agent.dt in its config, so the policy's sample "
                               "time is unknown")
+    valve_cfg = (state.get("config") or {}).get("valve") or {}
+    valve = ((bool(valve_cfg["clip"]), str(valve_cfg["boundary"]))
+             if "clip" in valve_cfg and "boundary" in valve_cfg else None)  # as the stage's policy.pt declares it
     try:  # checkpoints from before obs= and action= hold none: the paper's
         io = PolicyIO.from_dict(state.get("policy_io"))
-        return exported_module(actor, action_spec=action_spec, agent_dt=float(agent_dt), **export_face(signature, io))
+        return exported_module(actor, action_spec=action_spec, agent_dt=float(agent_dt),
+                               **export_face(signature, io, valve))
     except (TypeError, ValueError) as err:  # ConfigError too: an action kind its command map cannot carry
         raise CheckpointError(f"checkpoint: {path}: its policy_io entry cannot be used ({err})") from None
 

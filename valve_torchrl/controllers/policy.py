@@ -38,7 +38,7 @@ from valve_torchrl.plant.loop import Controller
 from valve_torchrl.registry import ConfigError
 
 __all__ = ["OBS_DIM", "EulerPolicyController", "MissingPolicyError", "PolicyController", "PolicyError", "declared",
-           "declared_io", "is_checkpoint_name", "load_policy", "policy_controller"]
+           "declared_io", "is_checkpoint_name", "load_policy", "policy_controller", "valve_mismatch"]
 
 #: What a ``policy.pt`` declares (``agents.export``), and what a file without the attribute means.
 DECLARATIONS = {"head": "tanh", "command_map": "affine", "obs_norm": True, "error_integral": "continuous"}
@@ -183,6 +183,20 @@ def _last_line(err: BaseException) -> str:
 def declared(module: torch.nn.Module) -> dict:
     """What a policy module declares it was trained with (``DECLARATIONS``; older files: the defaults)."""
     return {k: getattr(module, k, default) for k, default in DECLARATIONS.items()}
+
+
+def valve_mismatch(controller: Controller, clip: bool, boundary: str) -> str | None:
+    """What differs between the valve a policy controller's file declares it was trained on and the
+    valve ``(clip, boundary)`` it is about to run (``agents.export``: ``valve_clip``, ``valve_boundary``);
+    None when they agree, when the controller runs no policy file, or the file declares no valve."""
+    module = getattr(controller, "module", None)
+    if module is None or not hasattr(module, "valve_clip"):
+        return None
+    trained = (bool(module.valve_clip), str(module.valve_boundary))
+    if trained == (bool(clip), str(boundary)):
+        return None
+    return (f"the policy was trained on the valve with valve.clip={trained[0]} valve.boundary={trained[1]}, "
+            f"and runs here on valve.clip={bool(clip)} valve.boundary={boundary}")
 
 
 def policy_controller(module: torch.nn.Module, dt: float | None = None) -> Controller:

@@ -356,7 +356,8 @@ def train_agents_stage(
             continue_to_budget(states[i], stages[i].episodes, f"stage {stages[i].name} ({out_dirs[i]})",
                                may_extend=may_extend)
             keeps[i].load_state_dict(resumed.get("kept"))
-    faces = [export_face(sig, io) for sig in signatures]  # what each policy.pt declares
+    faces = [export_face(sig, io, (c.valve.clip, c.valve.boundary))  # what each policy.pt declares
+             for sig, c in zip(signatures, cfgs, strict=True)]
     finished = [s.done for s in states]
     if all(finished):
         return [_already_finished(st, s, a, action_spec, d, kp, f)

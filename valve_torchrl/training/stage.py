@@ -202,7 +202,7 @@ def train_stage(
     if resumed is not None:  # a raised budget reopens a finished stage; a lowered one is refused
         continue_to_budget(state, stage.episodes, f"stage {stage.name} ({out_dir})", may_extend=may_extend)
         keep.load_state_dict(resumed.get("kept"))
-    face = export_face(signature, io)  # what policy.pt declares: head, command map, bounds, normalisation, obs=/action=
+    face = export_face(signature, io, (cfg.valve.clip, cfg.valve.boundary))  # what policy.pt declares: head, command map, bounds, normalisation, obs=/action=
     if state.done:
         return _already_finished(stage, state, agent, action_spec, out_dir, keep, face)
     if on_start is not None:
