@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from valve_torchrl.config import (
+    ConfigError,
     GaussianConfig,
     NoiseConfig,
     PlantConfig,
@@ -30,6 +31,7 @@ from valve_torchrl.plant.signals import (
     Waveform,
     source_generator,
 )
+from valve_torchrl.plant.valve import TRAVEL_MAX
 
 __all__ = [
     "SimResult",
@@ -139,6 +141,15 @@ def simulate(
 
     r0 = reference(torch.zeros(1, dtype=dtype, device=device)).expand(B)
     y_init = r0.clone() if y0 is None else torch.full((B,), float(y0), dtype=dtype, device=device)
+    if plant.clip:  # a clipping valve cannot rest past its travel (the training env caps its draws the same way)
+        cap = plant.dc_gain() * TRAVEL_MAX
+        past = (y_init > cap * (1 + 1e-9)) | (y_init < 0)  # the discrete gain is k to rounding
+        if bool(past.any()):
+            i = int(past.nonzero()[0, 0])
+            raise ConfigError(f"sim.y0: the loop starts at rest at y0 = {float(y_init[i]):g} (the reference at t = 0 "
+                              f"when sim.y0 is null), where the valve would sit at y0 / gain = "
+                              f"{float(y_init[i] / plant.dc_gain()[i]):g} %, past its travel [0, 100] %: start at "
+                              f"most at gain x 100 = {float(cap[i]):g}, or on the unclipped valve (valve.clip=false)")
     engine = LoopEngine(plant, controller, h)
     engine.reset(y_init, r0)
     r_end = reference(torch.full((1,), (n_steps - 1) * h, dtype=dtype, device=device)).expand(B)

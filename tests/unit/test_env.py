@@ -454,6 +454,26 @@ def test_a_rest_flow_above_the_valves_travel_rests_at_full_travel_when_it_clips(
         assert float(env.engine.x.max()) > 100.0
 
 
+@pytest.mark.parametrize(("clip", "y0", "refused"), [(True, 95.0, True), (True, 90.0, False), (False, 95.0, False)])
+def test_an_evaluation_cannot_start_a_clipping_valve_at_rest_past_its_travel(clip, y0, refused):
+    """The evaluation's counterpart of the env's cap: at gain 0.9, y0 = 95 would rest the valve at 105.6 %
+    (the loop used to start there, and a policy with memory saw a command the env never gives)."""
+    from valve_torchrl.config import ConfigError
+    from valve_torchrl.controllers.pid import PID
+
+    h, k = 0.1, 0.9
+    plant = Plant.build("foptd", k, 156.46, 2.5, 8.4, 3.524, h, 1, clip=clip)
+    run = functools.partial(simulate, plant, PID(1.0, 0.01, 0.0, 0.0114, 1.0), Waveform.constant(y0),  # held at rest
+                            Disturbances(), h=h, duration=5.0, seed=0, y0=y0)
+    if refused:
+        with pytest.raises(ConfigError, match=r"sim.y0: the loop starts at rest at y0 = 95 .* y0 / gain = 105.556 %, "
+                                              r"past its travel \[0, 100\] %: start at most at gain x 100 = 90"):
+            run()
+    else:
+        res = run()
+        assert float(res.trace["x"][0][0]) == pytest.approx(y0 / k, rel=1e-12)
+
+
 # ----------------------------------------------------------------------------- per-env parameters
 def test_mixed_grades_in_one_batch_match_single_envs():
     params = [grade_params(g) for g in GRADES]
