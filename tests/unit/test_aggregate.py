@@ -81,18 +81,20 @@ def test_aggregate_medians_iqr_and_beat_counts(results):
     assert d["expt2_benchmark"]["beats_pid"]["count"] == 2
 
 
-def test_a_diverged_seed_is_counted_not_scored(results):
+@pytest.mark.parametrize(("nan", "inf"), [(math.nan, math.inf), (None, None)])
+def test_a_diverged_seed_is_counted_not_scored(nan, inf, results):
     """A NaN IAE (a diverged evaluation) is no score for rliable: the statistics run on the finite
-    seeds, the table counts the non-finite one, and nothing raises."""
-    results["runs"][1]["metrics"]["expt1_constant"]["iae"] = math.nan  # graded seed 1 (IAE 2)
-    results["runs"][2]["metrics"]["expt2_benchmark"]["valve_travel"] = math.inf  # graded seed 2
+    seeds, the table counts the non-finite one, and nothing raises. On disk the JSON writer stores
+    NaN and inf as null (the second case): that null was silently dropped, counted nowhere."""
+    results["runs"][1]["metrics"]["expt1_constant"]["iae"] = nan  # graded seed 1 (IAE 2)
+    results["runs"][2]["metrics"]["expt2_benchmark"]["valve_travel"] = inf  # graded seed 2
     agg = aggregate(results)
     g = agg["arms"]["graded"]["experiments"]
     assert g["expt1_constant"]["nonfinite"]["iae"] == 1 and g["expt1_constant"]["nonfinite"]["valve_travel"] == 0
     assert g["expt2_benchmark"]["nonfinite"]["valve_travel"] == 1
     assert g["expt1_constant"]["metrics"]["iae"]["median"] == 3.0  # 1, 3, 4
     assert g["expt1_constant"]["iqm"]["iae"]["n_runs"] == 3  # seeds 0, 2, 3: IAE 1, 3, 4
-    assert g["expt1_constant"]["beats_pid"] == {"count": 1, "n": 3, "pid_iae": 2.5}  # only IAE 1 < 2.5
+    assert g["expt1_constant"]["beats_pid"] == {"count": 1, "n": 4, "pid_iae": 2.5}  # only IAE 1 < 2.5, of 4
     assert agg["arms"]["graded"]["overall"]["iae"]["n_runs"] == 3  # seed 1 lacks a finite Expt-1 score
     assert not any(agg["arms"]["direct"]["experiments"]["expt1_constant"]["nonfinite"].values())
     d = next(x for x in agg["differences"] if x["experiment"] == "expt1_constant")

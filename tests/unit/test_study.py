@@ -404,6 +404,44 @@ def test_one_unplaced_seed_of_three_leaves_the_median_of_all_three(study):
     assert parts["expt2_front"]["median"] == pytest.approx(0.65)  # the two with a value, as reported
 
 
+def test_the_ranking_counts_an_unplaced_seed_as_the_verdict_does(study):
+    """A: 1 of 3 seeds placed, at 0.5; B: 3 of 3 at 0.9. By the placed seeds alone A ranked first."""
+    few = _unplaced_arm(study, [(100.0, 25.0), (5.0, 40.0), (5.0, 40.0)])
+    for i in range(3):
+        job = write_job(study, "wear_reward", i, ["reward.travel_weight=0.3"], {"reward.travel_weight": 0.3}, i)
+        write_eval(study, job, "clipped", metrics(45.0, 100.0, overshoot=1.0, settling=200.0))
+    all_placed = "wear_reward: reward.travel_weight=0.3"
+    ranking = {r["arm"]: r for r in S.study_aggregate(L.load_study(study))["ranking"]}
+    assert ranking[all_placed]["score"] == pytest.approx(0.9)
+    assert ranking[few]["score"] is None  # its median seed is unplaced: not ranked
+    order = [r["arm"] for r in S.study_aggregate(L.load_study(study))["ranking"]]
+    assert order.index(all_placed) < order.index(few)
+
+
+def test_a_nan_trace_value_fails_its_seed_not_the_part(study):
+    """Arm A's tail travels are 0, 3 and 10 (median 3 <= 5: met). A NaN one (a trace of a flow that
+    diverged) used to make the part's median NaN, failing it whatever the other seeds did."""
+    loaded = L.load_study(study)
+    runs = [r for r in loaded["runs"] if r["evals"].get("clipped") and
+            r["evals"]["clipped"]["expt1_constant"].get("tail_travel") == 10.0]
+    assert len(runs) == 1
+    runs[0]["evals"]["clipped"]["expt1_constant"]["tail_travel"] = math.nan
+    agg = S.study_aggregate(loaded)
+    rest = {p["key"]: p for p in agg["arms"][A]["valves"]["clipped"]["goal"]["parts"]}["expt1_rest"]
+    assert rest["n_known"] == 2 and rest["median"] == pytest.approx(1.5)  # 0 and 3, as reported
+    assert rest["met"] is True and rest["seeds_met"] == 2  # median(0, 3, inf) = 3 <= 5
+
+
+def test_a_front_part_with_no_seed_placed_is_not_met_and_with_no_front_not_judged(study):
+    arm = _unplaced_arm(study, [(5.0, 40.0), (5.0, 40.0), (5.0, 40.0)])  # every seed below the front's gentlest
+    agg = S.study_aggregate(L.load_study(study))
+    parts = {p["key"]: p for p in agg["arms"][arm]["valves"]["clipped"]["goal"]["parts"]}
+    assert parts["expt2_front"]["n_known"] == 0 and parts["expt2_front"]["met"] is False  # was None ("?")
+    # arm C on the unclipped valve, which has no front: its front parts stay not judged
+    c = {p["key"]: p for p in agg["arms"][C]["valves"]["unclipped"]["goal"]["parts"]}
+    assert c["expt2_front"]["met"] is None
+
+
 def test_a_flow_that_diverged_to_nan_is_a_termination(study):
     job = write_job(study, "wear_reward", 0, ["reward.travel_weight=0.3"], {"reward.travel_weight": 0.3}, 0)
     write_eval(study, job, "clipped", metrics(60.0, 100.0, overshoot=0.0, settling=100.0),

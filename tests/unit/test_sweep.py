@@ -146,6 +146,20 @@ def test_write_sweep_files(sweep_dir, tmp_path):
     assert json.loads(paths["json"].read_text())["rows"][0]["validation_iae"]["values"] == [100.0, 300.0, 200.0]
 
 
+def test_a_diverged_job_is_aggregated_as_nan_not_a_crash(tmp_path):
+    """training.json stores a diverged NaN as null (io.atomic_write_json); float(None) stopped the aggregate."""
+    make_job(tmp_path, 0, ["seed=0"], iae=100.0, travel=50.0, ret=900.0)
+    d = make_job(tmp_path, 1, ["seed=1"], iae=200.0, travel=60.0, ret=800.0)
+    doc = json.loads((d / "training.json").read_text())
+    doc["objective"]["value"] = doc["stages"][0]["validation"]["iae"] = None
+    doc["stages"][0]["validation"]["valve_travel"] = doc["final_return"] = None
+    (d / "training.json").write_text(json.dumps(doc))
+    assert all(math.isnan(v) for v in S.job_metrics(doc).values())
+    paths = W.run_sweep_aggregation(tmp_path)
+    row = json.loads(paths["json"].read_text())["rows"][0]
+    assert row["validation_iae"]["median"] == 100.0  # the finite job's value
+
+
 def test_not_a_sweep_dir_is_refused(tmp_path):
     with pytest.raises(FileNotFoundError, match="holds no job directories"):
         W.run_sweep_aggregation(tmp_path)

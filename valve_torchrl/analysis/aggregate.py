@@ -70,7 +70,14 @@ RL = "ddpg"
 
 
 def _value(run: Mapping, experiment: str, metric: str) -> float | None:
-    return (run["metrics"].get(experiment) or {}).get(metric)
+    """The run's value; NaN where an evaluation that ran has none of a metric that every run has
+    (:data:`FEW_SEED_METRICS`): the JSON writer stores a diverged NaN or inf as null (``io``), so
+    that null is a diverged evaluation, counted by ``_nonfinite``, not a metric that does not apply."""
+    evaluation = run["metrics"].get(experiment)
+    if evaluation is None:
+        return None  # not evaluated (results["missing"])
+    v = evaluation.get(metric)
+    return math.nan if v is None and metric in FEW_SEED_METRICS else v
 
 
 def _finite(v) -> bool:
@@ -153,8 +160,9 @@ def aggregate(results: Mapping[str, Any], *, reps: int = RLIABLE_RESAMPLES) -> d
             exps[expt] = {  # NaN or inf (a diverged evaluation) counted in "nonfinite", not summarised
                 "metrics": {k: quartiles([v for r in runs if (v := _value(r, expt, k)) is None or _finite(v)])
                             for k in AGG_METRICS},
+                # n: every evaluated seed, a diverged one (no finite IAE) among those that do not beat it
                 "beats_pid": {"count": None if pid_iae is None else int(sum(v < pid_iae for v in iaes)),
-                              "n": len(iaes), "pid_iae": pid_iae},
+                              "n": len(iaes) + _nonfinite(runs, expt, "iae"), "pid_iae": pid_iae},
                 "iqm": {k: iqm_interval(_values(runs, expt, k), reps=reps) for k in FEW_SEED_METRICS},
                 "nonfinite": {k: _nonfinite(runs, expt, k) for k in AGG_METRICS},
             }

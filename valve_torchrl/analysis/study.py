@@ -118,11 +118,22 @@ class Part:
         self.key, self.label, self.experiment, self.quantity, self.threshold = key, label, experiment, quantity, threshold
 
     def value(self, run_eval: Mapping[str, Mapping], front: Mapping[str, Mapping]) -> float | None:
-        """The quantity of one run (None: not available), from its evaluation and front placement."""
+        """The quantity of one run (None: not available), from its evaluation and front placement.
+
+        A NaN (a trace quantity of a flow that diverged) is no value either: it fails the part as a
+        seed without a value does, rather than turning the part's median into NaN."""
         if self.quantity in ("iae_ratio",):
-            return (front.get(self.experiment) or {}).get(self.quantity)
-        v = (run_eval.get(self.experiment) or {}).get(self.quantity)
-        return None if v is None else float(v)
+            v = (front.get(self.experiment) or {}).get(self.quantity)
+        else:
+            v = (run_eval.get(self.experiment) or {}).get(self.quantity)
+        return None if v is None or math.isnan(float(v)) else float(v)
+
+    def seed_failed(self, front: Mapping[str, Mapping]) -> bool:
+        """Whether a seed without a value lacks it by its own doing: the front cannot place it
+        (its travel below the front's gentlest member); otherwise (no evaluation, no front) the
+        data is missing and the part cannot be judged from that seed."""
+        status = (front.get(self.experiment) or {}).get("status") or ""
+        return self.quantity == "iae_ratio" and status.startswith("not comparable")
 
 
 #: Issue 15's goal, each part ``value <= threshold`` (plus no termination).
@@ -166,13 +177,16 @@ def _verdict(parts: Sequence[Part], runs: Sequence[Mapping], valve: str, placed:
             per_seed[r["name"]] &= v is not None and v <= p.threshold
         known = [v for v in vals if v is not None]
         med = float(np.median(known)) if known else None
+        # no seed with a value: not judged (None) when data is missing, failed when every seed's own
+        # behaviour leaves it without one (no seed placed on a front that exists)
+        none_placed = not known and bool(runs) and all(p.seed_failed(placed.get(r["name"]) or {}) for r in runs)
         # The median reported is the known values'; the verdict's median takes every seed, a seed
         # without a value failing the part, as it does in seeds_met: a seed whose valve travel is below
         # the front's gentlest member (a valve that hardly moves) has no front IAE at its travel, and
         # the arm must not pass on its other seeds alone (1 placed seed of 3 at 0.7 is no median <= 0.8)
         judged = float(np.median(known + [math.inf] * (len(vals) - len(known)))) if known else None
         out_parts.append({"key": p.key, "label": p.label, "threshold": p.threshold, "median": med,
-                          "met": None if judged is None else bool(judged <= p.threshold),
+                          "met": (False if none_placed else None) if judged is None else bool(judged <= p.threshold),
                           "seeds_met": sum(v is not None and v <= p.threshold for v in vals),
                           "n": len(vals), "n_known": len(known)})
     if with_termination:
@@ -294,14 +308,27 @@ def study_aggregate(study: Mapping[str, Any]) -> dict[str, Any]:
             "rules": {"goal": [p.label for p in GOAL] + ["no termination in evaluation"],
                       "picture": [p.label for p in PICTURE], "tail_s": TAIL_S,
                       "ranking": "mean over Expt-2 and Expt-5 of the median IAE / front's IAE at the arm's "
-                                 "own travel, on its own valve; lower first; ties by the mean median travel"}}
+                                 "own travel, on its own valve, over every seed (a seed the front cannot place "
+                                 "counts as failing, as in the verdicts; an arm whose median seed is unplaced "
+                                 "is not ranked); lower first; ties by the mean median travel"}}
+
+
+def _judged_ratio(front: Mapping[str, Any]) -> float | None:
+    """The median IAE / front over every seed, a seed the front cannot place counting as failing
+    (+inf), as the verdicts take it (``_verdict``); None without a placed seed, or when the median
+    seed is one the front cannot place (the arm is not ranked)."""
+    values = front["iae_ratio"]["values"]
+    if not values:
+        return None
+    med = float(np.median(values + [math.inf] * len(front["not_placed"])))
+    return med if math.isfinite(med) else None
 
 
 def _ranking(arms: Mapping[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for arm, a in arms.items():
         exps = a["valves"][a["own_valve"]]["experiments"]
-        ratios = [exps[e]["front"]["iae_ratio"]["median"] for e in RANK_EXPERIMENTS if e in exps]
+        ratios = [_judged_ratio(exps[e]["front"]) for e in RANK_EXPERIMENTS if e in exps]
         travels = [exps[e]["metrics"]["valve_travel"]["median"] for e in RANK_EXPERIMENTS if e in exps]
         ok = len(ratios) == len(RANK_EXPERIMENTS) and all(v is not None for v in ratios)
         rows.append({"arm": arm, "score": float(np.mean(ratios)) if ok else None,

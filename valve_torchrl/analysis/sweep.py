@@ -57,10 +57,13 @@ def job_metrics(training: Mapping[str, Any]) -> dict[str, float]:
     """
     last = training["stages"][-1]
     val = last.get("validation") or {}
-    objective = training.get("objective") or {"value": val.get("iae", math.nan)}  # older runs: none
-    return {"validation_iae": float(objective["value"]),
-            "valve_travel": float(val.get("valve_travel", math.nan)),
-            "final_return": float(training.get("final_return", math.nan))}
+    objective = training.get("objective") or {"value": val.get("iae")}  # older runs: none
+
+    def number(v) -> float:  # the JSON writer stores a diverged NaN or inf as null (io.atomic_write_json)
+        return math.nan if v is None else float(v)
+
+    return {"validation_iae": number(objective.get("value")), "valve_travel": number(val.get("valve_travel")),
+            "final_return": number(training.get("final_return"))}
 
 
 def swept_keys(jobs: Sequence[SweepJob]) -> list[str]:
