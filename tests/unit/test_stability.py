@@ -214,3 +214,27 @@ def test_bad_config_names_the_key(changes, key):
     with pytest.raises(ConfigError) as err:
         validate_stability(cfg)
     assert key in str(err.value)
+
+
+def test_a_slow_closed_loop_gets_a_step_horizon_that_covers_its_slowest_mode():
+    """A fitted loop (3 poles and 2 zeros each, the PID's run with the plant's delay estimated) whose
+    slowest closed-loop pole has a time constant of 7480 s: python-control's own horizon was 17 s
+    (sized from the Pade delay's fast poles), so the response ended near 0.06 and step_info failed."""
+    from valve_torchrl.analysis.margins import closed_loop_step
+
+    C = control.tf([4.7940105246563265, 0.1657612419834887, 0.0012795680436592865],
+                   [1.0, 14.30452771885702, 0.2892601956381968, 2.4428121198945035e-05])
+    P = control.tf([0.01255951806892827, 1.9863287054173003e-06, 4.344878594647704e-07],
+                   [1.0, 0.0008573516350404788, 3.2898698153026184e-05, 5.4526727151871834e-08])
+    T = control.feedback(C * P * control.tf(*control.pade(2.5, 6)), 1)
+    tau = -1.0 / float(np.max(np.asarray(T.poles()).real))
+    assert 7000 < tau < 8000 and control.step_response(T).time[-1] < 100  # python-control's horizon
+    t, y = closed_loop_step(T)
+    assert t[-1] >= 5 * tau and abs(y[-1] - control.dcgain(T)) < 0.01 * abs(control.dcgain(T))
+    info = analyse_loop(C, P, p_delay=2.5, pade_order=6)["closed_loop"]["step_info"]
+    assert 0 < info["SettlingTime"] < t[-1]
+    # a loop that python-control's horizon already covers keeps it exactly
+    fast = control.feedback(control.tf([2.0], [10.0, 1.0]), 1)
+    ref = control.step_response(fast)
+    t2, y2 = closed_loop_step(fast)
+    assert np.array_equal(t2, ref.time) and np.array_equal(y2, np.asarray(ref.outputs).reshape(-1))

@@ -90,9 +90,27 @@ def loop_margins(L: control.TransferFunction) -> dict[str, Any]:
     }
 
 
+#: Time constants of the slowest stable pole that a default horizon must cover, and the horizon
+#: used where python-control's does not (in those time constants).
+MIN_TIME_CONSTANTS, EXTENDED_TIME_CONSTANTS = 5.0, 10.0
+
+
 def closed_loop_step(T: control.TransferFunction, duration: float | None = None):
-    """Unit-step response of ``T``: ``(t, y)``, each shape (K,); horizon python-control's if None."""
+    """Unit-step response of ``T``: ``(t, y)``, each shape (K,).
+
+    ``duration`` None: python-control's horizon, unless it is shorter than
+    :data:`MIN_TIME_CONSTANTS` time constants of ``T``'s slowest stable pole; then
+    :data:`EXTENDED_TIME_CONSTANTS` of them. python-control sizes its horizon from the poles it
+    deems well conditioned, so a loop with a slow mode and the Pade delay's fast poles got a
+    horizon of 17 s for a time constant of 7480 s, a response cut long before it settled (and
+    ``step_info`` then failed on it).
+    """
     resp = control.step_response(T, T=duration)
+    if duration is None:
+        re = np.asarray(T.poles()).real
+        slow = float(np.max(re)) if re.size else 0.0
+        if slow < 0 and float(resp.time[-1]) < MIN_TIME_CONSTANTS / -slow:
+            resp = control.step_response(T, T=EXTENDED_TIME_CONSTANTS / -slow)
     return np.asarray(resp.time, dtype=float), np.asarray(resp.outputs, dtype=float).reshape(-1)
 
 
