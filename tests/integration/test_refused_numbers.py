@@ -35,10 +35,11 @@ NO_CUDA = pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has
     ("exploration.sigma_pct=inf", r"^exploration.sigma_pct must be a finite number >= 0"),
     ("env.obs_scale=[25,25,nan]", r"^env.obs_scale must be a finite number > 0, got nan at index 2"),
     ("agent.utd=1e-9", r"^agent.utd must be large enough for one update per collector batch of 100 frames"),
-    # a batch does round(utd x frames) updates: 25.5 would silently train at 0.26 (it was accepted)
-    ("agent.utd=0.255", r"^agent.utd must be a whole number of updates per full collector batch of 100 frames "
-                        r".*: agent.utd x 100 = 25.5 would train at 0.26 updates per frame; e.g. 0.25 or 0.26, got 0.255"),
-    ("agent.utd=0.37", None),  # 37 a batch: accepted
+    # a batch does round(utd x frames) updates: 0.65 a batch of 100 frames trained at 0.01, silently
+    ("agent.utd=0.0065", r"^agent.utd must be within 10% of the rate a full collector batch of 100 frames trains "
+                         r"at .*: agent.utd x 100 = 0.65 rounds to 1, 0.01 updates per frame, 54% off; e.g. 0.01, "
+                         r"got 0.0065"),
+    ("agent.utd=0.255", None),  # 25.5 rounds to 26 (0.26 a frame, 2% off): accepted
     ("train.validation_duration=0.15", r"^train.validation_duration = 0.15 s must be a positive whole multiple of sim.dt"),
     ("train.validation_duration=inf", r"^train.validation_duration must be a finite number > 0 s"),
     ("train.validation_y0=nan", r"^train.validation_y0 must be a finite number >= 0"),

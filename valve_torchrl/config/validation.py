@@ -158,6 +158,10 @@ def validate_agent(agent: AgentConfig, exploration: ExplorationConfig) -> None:
              f"<= agent.buffer_size = {agent.buffer_size} (the buffer must hold a batch)", agent.batch_size)
 
 
+#: How far the update rate a full collector batch trains at may lie from ``agent.utd`` (see _validate_schedule).
+UTD_TOLERANCE = 0.10
+
+
 def _validate_schedule(cfg: TrainConfig) -> None:
     """Collection and updates: whole batches per episode, and at least one update per batch."""
     a, env = cfg.agent, cfg.env
@@ -168,16 +172,19 @@ def _validate_schedule(cfg: TrainConfig) -> None:
              f"large enough for one update per collector batch of {frames} frames (env.num_envs x "
              f"agent.collect_steps): round(agent.utd x {frames}) is 0, so the agent would never learn; "
              f"above {0.5 / frames:.3g}", a.utd)
-    # A batch does round(utd x its stored frames) updates (training.stage), so a full batch's rate is
-    # the one asked for only when that product is whole: 0.6 on one env and one step would train at 1.0.
-    # (A batch short of frames, after a termination or in a stage's last, smaller round, rounds its own.)
+    # A batch does round(utd x its stored frames) updates (training.stage), so a full batch trains at
+    # round(utd x F) / F updates per frame: 0.25 x 50 = 12.5 trains at 0.24 (a rounding), but 0.6 on
+    # one env and one step would train at 1.0, silently. Refused where the rate trained is more than
+    # UTD_TOLERANCE off the one asked for. (A batch short of frames, after a termination or in a stage's
+    # last, smaller round, rounds its own product.)
     per_batch = a.utd * frames
     whole = round(per_batch)
+    off = abs(whole - per_batch) / per_batch
     near = sorted({max(1, math.floor(per_batch)), math.ceil(per_batch)})
-    require(math.isclose(per_batch, whole, rel_tol=1e-9, abs_tol=1e-9), "agent.utd",
-             f"a whole number of updates per full collector batch of {frames} frames (env.num_envs x "
-             f"agent.collect_steps), since updates come whole: agent.utd x {frames} = {per_batch:.6g} would "
-             f"train at {whole / frames:.6g} updates per frame; e.g. "
+    require(off <= UTD_TOLERANCE, "agent.utd",
+             f"within {UTD_TOLERANCE:.0%} of the rate a full collector batch of {frames} frames trains at (env.num_envs "
+             f"x agent.collect_steps; a batch does round(agent.utd x its frames) updates): agent.utd x {frames} = "
+             f"{per_batch:.6g} rounds to {whole}, {whole / frames:.6g} updates per frame, {off:.0%} off; e.g. "
              + " or ".join(f"{k / frames:.6g}" for k in near), a.utd)
 
 
