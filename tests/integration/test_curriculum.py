@@ -170,3 +170,16 @@ def test_an_override_that_breaks_one_stage_is_refused_naming_the_stage(app_cfg, 
                                           r"grade I_1\)"):
         run_training(app_cfg("train", [*TWO, "valve.fD=2"]), tmp_path)
     assert not any(tmp_path.iterdir())
+
+
+def test_the_run_level_grade_of_a_curriculum_is_not_checked_against_its_stages(app_cfg, tmp_path):
+    """valve.fS=1 holds in grades I.1 and II (fD 0.35 and 0.70) but not in the nominal grade (fD 3.524),
+    which no stage of the curriculum trains on: the run was refused by it, naming no stage."""
+    from valve_torchrl.training.curriculum import plan_stages
+
+    stages = plan_stages(app_cfg("train", [*TWO, "valve.fS=1"]))
+    assert [(st.name, st.cfg.valve.fS, round(st.cfg.valve.fD, 4)) for st in stages] == \
+        [("01_I_1", 1.0, 0.3524), ("02_II", 1.0, 0.7048)]
+    # the graded curriculum's grade IV (fD 2.349) cannot take fS = 2: refused naming that stage
+    with pytest.raises(ConfigError, match=r"valve.fD must be <= valve.fS = 2.0.*\(in curriculum stage 5, grade IV\)"):
+        plan_stages(app_cfg("train", ["curriculum=graded", "valve.fS=2"]))

@@ -196,10 +196,16 @@ def _validate_validation_step(cfg: TrainConfig) -> None:
              f"different from train.validation_y0 = {t.validation_y0} (the validation is a step)", t.validation_r)
 
 
-def validate_train(cfg: TrainConfig) -> None:
-    """Every check of a training config that needs no file; raises ``ConfigError`` naming the key."""
+def validate_train(cfg: TrainConfig, *, physics: bool = True) -> None:
+    """Every check of a training config that needs no file; raises ``ConfigError`` naming the key.
+
+    ``physics=False`` skips the checks of the plant and the valve together (``valve.fD <= valve.fS``,
+    ...): a curriculum's run-level config holds the composed ``grade=``, which no stage trains on,
+    and each stage's own config is checked with its grade (``training.curriculum.plan_stages``).
+    """
     check_numbers(cfg)  # every numeric key, against config.ranges
-    validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
+    if physics:
+        validate_physics(cfg.plant, cfg.valve, cfg.sim.dt)
     validate_noise(cfg.noise, cfg.sim.dt)
     validate_reward(cfg.reward)
     validate_env(cfg.env, cfg.sim.dt, cfg.agent.dt)

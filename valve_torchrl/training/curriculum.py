@@ -98,7 +98,9 @@ def plan_stages(plan: TrainPlan) -> list[StageSpec]:
     """The stages to train, checked before anything runs (bad budgets, unknown options, ranges)."""
     cfg = plan.cfg
     cur = cfg.curriculum
-    validate_train(cfg)
+    # under a curriculum the run-level grade (grade=, nominal by default) trains no stage: its physics
+    # is not checked, each stage's is, below, with the stage named
+    validate_train(cfg, physics=cur.stages is None)
     check_options(cfg)
     if cur.stages is not None and cfg.train.episodes is not None:  # it would be ignored: say so
         raise ConfigError(f"train.episodes={cfg.train.episodes} sets a single stage's budget; curriculum="
