@@ -122,11 +122,18 @@ def check_reading_keeps_choices(cfg: DictConfig, config_name: str, choices: dict
     set_by_reading: dict[str, tuple[Any, str]] = {}  # key -> (value, the reading option that sets it)
     for option in readings:
         set_by_reading.update({k: (v, option) for k, v in _composed_alone("+" + option).items()})
-    defaults = compose(config_name=config_name, overrides=[], return_hydra_config=True).hydra.runtime.choices
+    defaults = dict(compose(config_name=config_name, overrides=[], return_hydra_config=True).hydra.runtime.choices)
+    parsed = OverridesParser.create().parse_overrides(list(task))
+    on_command_line = {o.key_or_group for o in parsed if o.key_or_group in choices}
+    given = {o.key_or_group for o in parsed if o.key_or_group not in choices}  # plain keys of the command line
+    for g in on_command_line:
+        # the option this run would have without the command line's choice of it: under algo=sac the
+        # default exploration is none, so exploration=ou there is a choice, though ou is the config's default
+        if any(k.startswith(g.replace("/", ".") + ".") for k in set_by_reading) and not g.startswith(("reading", "hydra/")):
+            rest = [t for t, o in zip(task, parsed, strict=True) if o.key_or_group != g]
+            defaults[g] = compose(config_name=config_name, overrides=rest, return_hydra_config=True).hydra.runtime.choices.get(g)
     chosen = {g: v for g, v in choices.items() if isinstance(v, str) and defaults.get(g) not in (None, v)
               and not g.startswith(("reading", "hydra/"))}
-    given = {o.key_or_group for o in OverridesParser.create().parse_overrides(list(task))
-             if o.key_or_group not in choices}  # plain keys of the command line
     final = flatten(OmegaConf.to_container(cfg, resolve=False))
     for group, option in sorted(chosen.items()):
         package = group.replace("/", ".")

@@ -284,6 +284,10 @@ def _checked(overrides: list[str], config_name: str = "train"):
      "reward=discrete sets reward.kind=discrete, but reading/train=author_code sets reward.kind=hybrid_max"),
     # conf/reward/continuous.yaml sets kind: continuous and the continuous reward's scale keys
     (["reading=author_code", "reward=continuous", "seed=3"], "reward=continuous sets reward.kind=continuous"),
+    # under algo=sac the default exploration is none: exploration=ou is a choice, though ou is the
+    # config's own default, and the reading's OU values replaced its 1.5 % silently
+    (["reading=author_exploration", "algo=sac", "exploration=ou"],
+     "exploration=ou sets exploration.decay=1e-05, but reading/train=author_exploration sets exploration.decay=0.0"),
 ])
 def test_a_group_choice_the_reading_would_replace_is_refused_with_its_remedy(overrides, message):
     with pytest.raises(ConfigError, match="Pass the key on the command line too") as err:
