@@ -79,8 +79,29 @@ def test_the_threshold_is_five_percent():
 def test_above_the_largest_travel_the_front_holds_and_better_than_every_member():
     c = FC.compare_with_front({"iae": 5000.0, "valve_travel": 5000.0}, run(), PID_M)
     assert c["front_iae"] == 10000.0 and c["iae_ratio"] == 0.5
-    assert c["front_travel"] is None and c["travel_ratio"] is None  # no member reaches IAE 5000
+    # no member reaches IAE 5000 at any travel: the front "never" gets there, a travel ratio of 0
+    assert c["front_travel"] is None and c["travel_ratio"] == 0.0
     assert c["beats"] is True
+
+
+def test_seeds_that_beat_the_fronts_best_count_in_the_travel_ratio():
+    """Seeds at IAE 8000 and 9000 (below the front's best, 10000) used to have no travel ratio, so the
+    median over seeds was the third seed's alone, 2.51: the one seed behind the front."""
+    runs = [{"arm": "graded", "seed": s, "name": f"graded_s{s}", "metrics": {"expt2_benchmark": {"iae": c, "valve_travel": w}}}
+            for s, (c, w) in enumerate([(8000.0, 2000.0), (9000.0, 2000.0), (19000.0, MID)])]
+    g = FC.seeds_front_distances(runs, ["expt2_benchmark"], {"expt2_benchmark": run()},
+                                 {"expt2_benchmark": PID_M})["arms"]["graded"]["expt2_benchmark"]
+    # the third: IAE 19000 needs travel 10**2.1 on the front, so 10**2.5 / 10**2.1 = 10**0.4
+    assert g["travel_ratio"]["values"] == pytest.approx([0.0, 0.0, 10 ** 0.4])
+    assert g["travel_ratio"]["median"] == 0.0 and g["beyond"] == {"count": 2, "n": 3}
+
+
+def test_a_null_metric_in_an_evaluation_is_not_run_not_a_crash():
+    """The JSON writer stores a diverged NaN as null: the headline divided None by the PID's IAE."""
+    for rl in ({"iae": None, "valve_travel": 500.0}, {"iae": 12000.0, "valve_travel": None}, {"iae": 12000.0}):
+        (row,) = FC.headline({"expt2_benchmark": {"ddpg": rl, "pid": PID_M}}, {"expt2_benchmark": run()},
+                             ["expt2_benchmark"])
+        assert row["rl"] is None and row["rl_over_pid"] is None and row["rl_front"]["status"] == "RL not evaluated"
 
 
 def test_below_the_gentlest_member_is_not_comparable():
@@ -171,3 +192,20 @@ def test_the_makefile_runs_the_frontier_of_the_headline_experiments():
     assert tuple(line.split(":=")[1].strip().split(",")) == FC.EXPERIMENTS
     (line,) = [ln for ln in makefile.splitlines() if ln.startswith("SEEDS_EXPERIMENTS ?=")]
     assert tuple(line.split("?=")[1].strip().split(",")) == FC.EXPERIMENTS  # the seeds' fronts: the same
+
+
+def test_a_front_filed_under_another_experiment_is_left_out(tmp_path, caplog):
+    """Expt-5's frontier.json copied to frontier/expt2_benchmark/ was read as Expt-2's front (the PID
+    check, the only guard, is skipped for a frontier run without a PID)."""
+    import json
+    import logging
+
+    from valve_torchrl.reporting.results import load_fronts
+
+    for folder, expt in (("expt2_benchmark", "expt5_arbitrary"), ("expt5_arbitrary", "expt5_arbitrary")):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "frontier.json").write_text(json.dumps({**frontier_doc(pid=None), "experiment": expt}))
+    with caplog.at_level(logging.ERROR, logger="valve_torchrl.reporting.results"):
+        fronts = load_fronts(tmp_path, ["expt2_benchmark", "expt5_arbitrary"])
+    assert list(fronts) == ["expt5_arbitrary"]
+    assert "is the front of expt5_arbitrary, not of expt2_benchmark" in caplog.text

@@ -281,6 +281,20 @@ def test_markdown_to_html_subset(tmp_path):
     assert "href" not in html and "missing figure" in html
 
 
+def test_a_figure_whose_path_has_a_space_is_embedded(tmp_path):
+    """A bare destination with a space is no image in CommonMark: the HTML embedded none of them."""
+    from valve_torchrl.reporting.tables import figure
+
+    png = tmp_path / "my runs" / "fig (1).png"
+    png.parent.mkdir()
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + b"0" * 16)
+    (tmp_path / "out").mkdir()
+    lines = figure(png, "a figure", tmp_path / "out")
+    assert lines[0] == "![a figure](<../my runs/fig (1).png>)"
+    html = markdown_to_html("\n".join(lines), tmp_path / "out")
+    assert html.count('src="data:image/png;base64,') == 1 and "missing figure" not in html
+
+
 # ----------------------------------------------------------------- missing inputs
 def test_empty_directory_is_all_not_run(tmp_path):
     md = R.build_report(tmp_path).read_text()

@@ -168,7 +168,8 @@ def compare_with_front(controller: Mapping[str, Any] | None, frontier: FrontierR
     -------
     dict
         ``iae``, ``valve_travel``; ``front_iae`` (the front's IAE at that travel), ``iae_ratio``,
-        ``front_travel`` (the travel the front needs for that IAE), ``travel_ratio`` (see
+        ``front_travel`` (the travel the front needs for that IAE; None: no member reaches it), ``travel_ratio`` (0
+        where no member reaches the IAE; see
         :func:`~valve_torchrl.analysis.frontier.distance_to_front`); ``beats`` (``iae_ratio <=``
         :data:`FRONT_IAE_RATIO_MAX`); ``beyond`` (``iae_ratio < 1``); ``consistency`` (words);
         ``status``: None when compared, else why not (the other values are then None).
@@ -194,9 +195,13 @@ def compare_with_front(controller: Mapping[str, Any] | None, frontier: FrontierR
         return {**out, "status": f"not comparable: {name}'s valve travel {travel:.4g} lies below the front's "
                                  f"smallest, {gentlest:.4g} (widen the frontier grid towards gentler members)"}
     ratio = d["iae_ratio"]
+    # An IAE below the front's best: no member reaches it at any travel (front_travel None, "never"),
+    # so the travel ratio is 0, better than every member; it used to be None, and the summaries over
+    # seeds dropped exactly the seeds that beat the front
+    never = not math.isfinite(d["front_travel"]) and iae < float(np.min(frontier.front.cost))
     out.update(front_iae=d["front_iae"], iae_ratio=ratio,
                front_travel=d["front_travel"] if math.isfinite(d["front_travel"]) else None,
-               travel_ratio=d["travel_ratio"] if math.isfinite(d["travel_ratio"]) else None,
+               travel_ratio=d["travel_ratio"] if math.isfinite(d["travel_ratio"]) else (0.0 if never else None),
                beats=bool(ratio <= FRONT_IAE_RATIO_MAX), beyond=bool(ratio < 1.0))
     return out
 
@@ -227,11 +232,13 @@ def headline(results: Mapping[str, Mapping | None], fronts: Mapping[str, Frontie
         m = results.get(expt) or {}
         rl, pid = m.get(RL), m.get(PID)
 
-        def wear(c):
-            return {"iae": c["iae"], "valve_travel": c["valve_travel"]} if isinstance(c, Mapping) else None
+        def wear(c):  # None where the evaluation holds no number (a diverged run's null, a missing key)
+            if not isinstance(c, Mapping) or c.get("iae") is None or c.get("valve_travel") is None:
+                return None
+            return {"iae": c["iae"], "valve_travel": c["valve_travel"]}
 
         ratio = None
-        if wear(rl) and wear(pid) and pid["iae"] and pid["valve_travel"]:
+        if wear(rl) and wear(pid) and pid["iae"] and pid["valve_travel"]:  # both measured, the PID's nonzero
             ratio = {"iae": rl["iae"] / pid["iae"], "valve_travel": rl["valve_travel"] / pid["valve_travel"]}
         fr = fronts.get(expt)
         rows.append({

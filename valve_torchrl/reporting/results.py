@@ -100,13 +100,17 @@ def load_fronts(frontier_dir: str | Path, experiments=FRONT_EXPERIMENTS) -> dict
     Returns
     -------
     dict
-        ``{experiment: FrontierRun}``; an absent file is left out, an unreadable one too (logged).
+        ``{experiment: FrontierRun}``; an absent file is left out, an unreadable one too, and one
+        whose ``experiment`` is another (both logged).
     """
     out = {}
     for expt in experiments:
         path = Path(frontier_dir) / expt / "frontier.json"
         doc = read_json(path)
         if doc is None:
+            continue
+        if doc.get("experiment") not in (None, expt):  # copied into the wrong folder: no front of expt
+            log.error("%s is the front of %s, not of %s: left out", path, doc.get("experiment"), expt)
             continue
         try:
             out[expt] = FrontierRun.from_json(doc, source=str(path))

@@ -40,8 +40,14 @@ def relative_link(path: Path, md_dir: Path) -> str:
 
 
 def figure(path: Path, alt: str, md_dir: Path) -> list[str]:
-    """An image line if the file exists; nothing otherwise (a report links only what exists)."""
-    return [f"![{alt}]({relative_link(path, md_dir)})", ""] if path.is_file() else []
+    """An image line if the file exists; nothing otherwise (a report links only what exists).
+
+    A destination with a space or a parenthesis is written in angle brackets, CommonMark's form for
+    it: bare, ``![a](my runs/x.png)`` is no image, and the HTML embedded no figure."""
+    link = relative_link(path, md_dir)
+    if any(ch in link for ch in " ()"):
+        link = f"<{link}>"
+    return [f"![{alt}]({link})", ""] if path.is_file() else []
 
 
 def iqr_cell(q: Mapping[str, Any]) -> str:
