@@ -148,11 +148,11 @@ def log_interp(front_w, front_c, travel):
     return front_c[-1] if math.log10(travel) > lw[-1] else None
 
 
-def hand_frontier(pid_iae=35780.0):
+def hand_frontier(experiment, pid_iae=35780.0):
     """Three front members (travel 10, 100, 1000 at IAE 30000, 20000, 10000) and a dominated one."""
     pts = [{"Kp": 1.0, "Ki": 0.01, "iae": c, "valve_travel": w, "valve_reversals": 1.0}
            for c, w in ((30000.0, 10.0), (20000.0, 100.0), (10000.0, 1000.0), (40000.0, 50.0))]
-    return {"experiment": "x", "family": "pi", "mode": "grid", "n_members": 4, "points": pts,
+    return {"experiment": experiment, "family": "pi", "mode": "grid", "n_members": 4, "points": pts,
             "front_travel": [0, 1, 2], "front_reversals": [0], "named": {"pid": {"iae": pid_iae, "valve_travel": 123.4}}}
 
 
@@ -167,9 +167,10 @@ def test_headline_on_a_hand_made_run(tmp_path):
     _write(root / "eval" / "expt2_benchmark" / "metrics.json", {"pid": pid, "ddpg": {"iae": 12000.0, "valve_travel": mid}})
     _write(root / "eval" / "expt5_arbitrary" / "metrics.json", {"pid": pid, "ddpg": {"iae": 19000.0, "valve_travel": mid}})
     _write(root / "eval" / "expt1_constant" / "metrics.json", {"pid": pid, "ddpg": {"iae": 9000.0, "valve_travel": mid}})
-    _write(root / "frontier" / "expt2_benchmark" / "frontier.json", hand_frontier())
-    _write(root / "frontier" / "expt5_arbitrary" / "frontier.json", hand_frontier())
-    _write(root / "frontier" / "expt1_constant" / "frontier.json", hand_frontier(pid_iae=30000.0))  # another config
+    _write(root / "frontier" / "expt2_benchmark" / "frontier.json", hand_frontier("expt2_benchmark"))
+    _write(root / "frontier" / "expt5_arbitrary" / "frontier.json", hand_frontier("expt5_arbitrary"))
+    _write(root / "frontier" / "expt1_constant" / "frontier.json",
+           hand_frontier("expt1_constant", pid_iae=30000.0))  # another config
     md = R.build_report(root).read_text()
     assert md.index("## Headline") < md.index("## Results beside the paper")
     vs_pid = as_dict(table_after(md, "### RL against the paper's PID"))
