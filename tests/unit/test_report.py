@@ -161,6 +161,27 @@ def _write(path: Path, doc) -> None:
     path.write_text(json.dumps(doc))
 
 
+def test_results_older_than_the_policy_are_named_stale(tmp_path):
+    """A retrain left the evaluation of the earlier policy: the report read it as the policy's own."""
+    import os
+
+    root = tmp_path / "r"
+    pid = {"iae": 35780.0, "valve_travel": 123.4}
+    for expt in ("expt2_benchmark", "expt5_arbitrary"):
+        _write(root / "eval" / expt / "metrics.json", {"pid": pid, "ddpg": {"iae": 12000.0, "valve_travel": 300.0}})
+    _write(root / "frontier" / "expt2_benchmark" / "frontier.json", hand_frontier("expt2_benchmark"))
+    (root / "train").mkdir()
+    (root / "train" / "policy.pt").write_bytes(b"stands in for the retrained policy")
+    os.utime(root / "eval" / "expt5_arbitrary" / "metrics.json", (1_600_000_000, 1_600_000_000))  # evaluated after
+    for p in (root / "eval" / "expt2_benchmark" / "metrics.json", root / "frontier" / "expt2_benchmark" / "frontier.json"):
+        os.utime(p, (1_500_000_000, 1_500_000_000))
+    os.utime(root / "train" / "policy.pt", (1_550_000_000, 1_550_000_000))
+    md = R.build_report(root).read_text()
+    (line,) = [ln for ln in md.splitlines() if ln.startswith("**Stale:**")]
+    assert "`eval/expt2_benchmark/metrics.json`, `frontier/expt2_benchmark/frontier.json`." in line
+    assert "expt5_arbitrary" not in line
+
+
 def test_headline_on_a_hand_made_run(tmp_path):
     root, mid = tmp_path / "r", 10 ** 2.5
     pid = {"iae": 35780.0, "valve_travel": 123.4}

@@ -56,7 +56,7 @@ from valve_torchrl.reporting import aggregate as seeds_aggregate
 from valve_torchrl.reporting import study as study_report
 from valve_torchrl.reporting.html import markdown_to_html
 from valve_torchrl.reporting.provenance import config_hash, package_versions
-from valve_torchrl.reporting.results import Results, load_results, read_json
+from valve_torchrl.reporting.results import Results, load_results, read_json, stale_results
 from valve_torchrl.reporting.tables import figure, heading, markdown_table
 
 log = logging.getLogger(__name__)
@@ -148,8 +148,14 @@ def _headline_section(ctx: Context) -> list[str]:
         "The numbers of RL (`ddpg`) and the PID are the evaluation's (`eval/<experiment>/metrics.json`). "
         "The best PI at a valve travel is the tracking-wear front of `frontier/<experiment>/frontier.json` "
         "(`python -m valve_torchrl.frontier`: a grid of PI controllers in one batched run, the same noise) "
-        "read at that travel, linear in log10(travel) between front members; a grid's front bounds the "
-        "family's best from above. Valve travel in % (the sum of |dx|); ratios are RL's over the other's.", ""]
+        "read at that travel, linear in log10(travel) between front members (an interpolation: no member "
+        "reaches the line there; past the largest member it is that member's own IAE). Valve travel in % "
+        "(the sum of |dx|); ratios are RL's over the other's.", ""]
+    stale = stale_results(ctx.res.root)
+    if stale:  # a retrained policy: these numbers are the earlier policy's
+        lines += [f"**Stale:** older than `train/policy.pt`, so from an earlier policy: "
+                  f"{', '.join(f'`{p}`' for p in stale)}. Rerun the evaluation and the fronts (move them away, "
+                  "then `make reproduce`).", ""]
     vs_pid, vs_front = headline_rows(rows)
     lines += heading(3, "RL against the paper's PID")
     lines += markdown_table(["experiment", "RL IAE", "RL valve travel", "PID IAE", "PID valve travel",

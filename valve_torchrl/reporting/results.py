@@ -163,6 +163,19 @@ def load_results(reproduce_dir: str | Path) -> Results:
     return res
 
 
+def stale_results(reproduce_dir: str | Path) -> list[str]:
+    """The evaluations and fronts of a reproduce directory older than its ``train/policy.pt``
+    (relative paths, sorted): results of an earlier policy, as a retrain leaves them (the Makefile
+    refuses to go on over them; the report, which reads what is there, says so)."""
+    root = Path(reproduce_dir)
+    policy = root / "train" / "policy.pt"
+    if not policy.is_file():
+        return []
+    trained = policy.stat().st_mtime
+    paths = [*root.glob("eval/*/metrics.json"), *root.glob("frontier/*/frontier.json")]
+    return sorted(str(p.relative_to(root)) for p in paths if p.stat().st_mtime < trained)
+
+
 # ----------------------------------------------------------------------- seeds study
 @dataclass(frozen=True)
 class TrainingRun:
