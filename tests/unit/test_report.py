@@ -351,6 +351,19 @@ def test_missing_stability_and_figure(tmp_path):
     assert "stability/ddpg" not in re.sub(r"`[^`]*`", "", md)  # no link, only the note
 
 
+def test_a_present_but_unreadable_file_is_not_called_missing(tmp_path):
+    """A truncated metrics.json (a copy cut short) used to read 'is missing', though the file is there."""
+    root = tmp_path / "r"
+    shutil.copytree(FIXTURE, root)
+    path = root / "eval" / "expt2_benchmark" / "metrics.json"
+    path.write_text(path.read_text()[:40])
+    (root / "stability" / "ddpg" / "stability.json").write_text("{")
+    md = R.build_report(root).read_text()
+    assert "`eval/expt2_benchmark/metrics.json` is present but unreadable (the log names the error)" in md
+    assert "`stability/ddpg/stability.json` is present but unreadable" in md
+    assert "`eval/expt2_benchmark/metrics.json` is missing" not in md
+
+
 def test_no_reproduce_dir_raises(tmp_path):
     with pytest.raises(FileNotFoundError, match="reproduce_dir"):
         R.build_report(tmp_path / "absent")

@@ -197,12 +197,18 @@ def metrics_table(metrics: Mapping | None, controllers: Sequence[str] | None = N
     return markdown_table(["controller", *METRIC_COLUMNS], rows)
 
 
+def _absent(root: Path, rel: str) -> str:
+    """Why a result file gave no content: ``is missing``, or ``is present but unreadable`` (a truncated
+    or malformed file; ``io.read_json`` logs its error)."""
+    return "is present but unreadable (the log names the error)" if (root / rel).is_file() else "is missing"
+
+
 def _experiment_section(res: Results, e: Experiment, md_dir: Path) -> list[str]:
     m = res.experiments.get(e.name)
     d = res.root / "eval" / e.name
     lines = heading(4, f"{e.title} (`{e.name}`)") + [f"*Paper:* {e.paper}", ""]
     if m is None:
-        lines += [f"*{NOT_RUN}: `eval/{e.name}/metrics.json` is missing.*", ""]
+        lines += [f"*{NOT_RUN}: `eval/{e.name}/metrics.json` {_absent(res.root, f'eval/{e.name}/metrics.json')}.*", ""]
     if not e.cases:
         lines += metrics_table(m)
         return lines + figure(d / f"{e.name}.png", e.name, md_dir)
@@ -255,7 +261,7 @@ def _training_section(res: Results, md_dir: Path) -> list[str]:
     t = res.training
     lines = heading(3, "Graded Learning: episodes and training time")
     if t is None:
-        lines += [f"*{NOT_RUN}: `train/training.json` is missing.*", ""]
+        lines += [f"*{NOT_RUN}: `train/training.json` {_absent(res.root, 'train/training.json')}.*", ""]
     else:
         lines += [f"Curriculum `{t.get('curriculum')}`, seed {t.get('seed')}; the whole run took "
                   f"{fmt_number(t.get('wall_s'))} s, the stages {fmt_number(t.get('stage_wall_s'))} s.", ""]
@@ -307,10 +313,9 @@ def _stability_section(res: Results, md_dir: Path) -> list[str]:
         f"*Paper:* plant fit {p['plant_fit_percent']} % (MSE {p['plant_mse']}); GM {p['gm_db']} dB, PM "
         f"{p['pm_deg']} deg for the RL loop. Ours: `C` and `P` estimated from closed-loop data (SPEC "
         "section 4); an infinite margin (no crossover) is shown as \u221e.", ""]
-    missing = [c for c, d in res.stability.items() if d is None]
-    if missing:
-        lines += [f"*{NOT_RUN}: " + ", ".join(f"`stability/{c}/stability.json`" for c in missing)
-                  + " missing.*", ""]
+    for c in (c for c, d in res.stability.items() if d is None):
+        rel = f"stability/{c}/stability.json"
+        lines += [f"*{NOT_RUN}: `{rel}` {_absent(res.root, rel)}.*", ""]
     lines += markdown_table(["quantity", "paper", RL, PID], stability_rows(res.stability))
     for ctrl in (RL, PID):
         for fig in ("stability_bode", "stability_step"):
