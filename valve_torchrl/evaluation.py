@@ -22,7 +22,6 @@ import numpy as np
 
 from valve_torchrl.config import EvaluateConfig, validate_evaluate
 from valve_torchrl.controllers import make_controller
-from valve_torchrl.controllers.policy import valve_mismatch
 from valve_torchrl.io import atomic_write_json, atomic_write_text, guard_fresh
 from valve_torchrl.plant.metrics import METRIC_KEYS
 from valve_torchrl.simulation import (
@@ -79,9 +78,6 @@ def _run_case(case: EvaluationCase, out_dir: Path, title: str) -> dict[str, dict
     for name, ctrl_cfg in case.controllers.items():
         plant = make_plant(typed.plant, typed.valve, h, batch=1, device=device)
         controller = make_controller(ctrl_cfg, h, policy=typed.policy, plant=typed.plant)
-        other_valve = valve_mismatch(controller, typed.valve.clip, typed.valve.boundary)
-        if other_valve:  # allowed (a study reads a policy on both valves), never silent
-            log.warning("%s %s: %s", title, name, other_valve)
         result = simulate(
             plant, controller, make_reference(typed.reference), make_disturbances(typed.noise),
             h=h, duration=typed.sim.duration, seed=typed.seed, y0=typed.sim.y0,

@@ -56,7 +56,6 @@ from valve_torchrl.config import (
 )
 from valve_torchrl.controllers import make_controller
 from valve_torchrl.controllers.pid import PID
-from valve_torchrl.controllers.policy import valve_mismatch
 from valve_torchrl.controllers.tuning import plant_foptd, simc_pi
 from valve_torchrl.io import atomic_write_json, atomic_write_text, guard_fresh
 from valve_torchrl.plant.metrics import METRIC_KEYS
@@ -195,12 +194,10 @@ def batch_segment_steps(batch: int, segment_steps: int, max_elements: int) -> in
     return max(1, min(segment_steps, max_elements // batch, cap))
 
 
-def evaluate_single(cfg: FrontierConfig, ctrl_cfg, policy: str | None = None, controller=None) -> dict[str, float]:
-    """SPEC metrics of one controller alone (the evaluation app's ``simulate`` call, ``B = 1``);
-    ``controller``: one already built from ``ctrl_cfg`` (fresh: nothing has run it)."""
+def evaluate_single(cfg: FrontierConfig, controller) -> dict[str, float]:
+    """SPEC metrics of one controller alone (the evaluation app's ``simulate`` call, ``B = 1``), a
+    fresh one (``make_controller``: nothing has run it)."""
     h, device = cfg.sim.dt, resolve_device(cfg.sim.device)
-    if controller is None:
-        controller = make_controller(ctrl_cfg, h, policy=policy, plant=cfg.plant)
     result = simulate(make_plant(cfg.plant, cfg.valve, h, batch=1, device=device), controller,
                       make_reference(cfg.reference), make_disturbances(cfg.noise), **_sim_kwargs(cfg),
                       segment_steps=cfg.sim.segment_steps, trace=False)
@@ -248,12 +245,8 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
     named_cfgs = plan.named
     # Each policy file is loaded (and its input and output shapes checked) before the batch runs, so a
     # corrupt or mismatched one is refused at once, not after the members' simulation.
-    policy_cfgs = [PolicyControllerConfig(name=f"policy_{i}", path=path, dt=None) for i, path in enumerate(typed.policies)]
-    policy_ctrls = [make_controller(c, typed.sim.dt, plant=typed.plant) for c in policy_cfgs]
-    for c, ctrl in zip(policy_cfgs, policy_ctrls, strict=True):
-        other_valve = valve_mismatch(ctrl, typed.valve.clip, typed.valve.boundary)
-        if other_valve:  # allowed (a study reads a policy on both valves), never silent
-            log.warning("%s %s (%s): %s", typed.experiment, c.name, c.path, other_valve)
+    policy_ctrls = [make_controller(PolicyControllerConfig(name=f"policy_{i}", path=path, dt=None), typed.sim.dt,
+                                    plant=typed.plant) for i, path in enumerate(typed.policies)]
 
     # Create the members and run them in one batch
     params = members(spec, typed.seed)
@@ -283,7 +276,7 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
 
     named: dict[str, Any] = {}
     for name, ctrl_cfg in named_cfgs.items():
-        named[name] = placed(evaluate_single(typed, ctrl_cfg))
+        named[name] = placed(evaluate_single(typed, make_controller(ctrl_cfg, typed.sim.dt, plant=typed.plant)))
         log.info("%s %s: IAE %.1f, valve travel %.1f", typed.experiment, name, named[name]["iae"],
                  named[name]["valve_travel"])
     if spec.simc_tau_c:
@@ -291,8 +284,8 @@ def run_frontier(plan: FrontierPlan, out_dir: str | Path) -> dict[str, Any]:
         sm = evaluate_gains(typed, simc["Kp"], simc["Ki"], simc["Kd"])
         named["simc"] = [placed({"tau_c": float(t), "Kp": float(simc["Kp"][j]), "Ki": float(simc["Ki"][j]),
                                  **_metrics_rows(sm)[j]}) for j, t in enumerate(spec.simc_tau_c)]
-    for i, (path, c, ctrl) in enumerate(zip(typed.policies, policy_cfgs, policy_ctrls, strict=True)):
-        m = evaluate_single(typed, c, controller=ctrl)
+    for i, (path, ctrl) in enumerate(zip(typed.policies, policy_ctrls, strict=True)):
+        m = evaluate_single(typed, ctrl)
         named[f"policy_{i}"] = {"path": path, **_policy_meta(path, i), **placed(m)}
 
     result = {

@@ -8,6 +8,7 @@ the same realisation), then advances the ``LoopEngine`` in segments of ``segment
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ from valve_torchrl.config import (
     ValveConfig,
     check_multiple,
 )
+from valve_torchrl.controllers.policy import valve_mismatch
 from valve_torchrl.plant.loop import Controller, LoopEngine, Plant
 from valve_torchrl.plant.metrics import MetricsAccumulator
 from valve_torchrl.plant.signals import (
@@ -32,6 +34,8 @@ from valve_torchrl.plant.signals import (
     source_generator,
 )
 from valve_torchrl.plant.valve import TRAVEL_MAX
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "SimResult",
@@ -150,6 +154,9 @@ def simulate(
                               f"when sim.y0 is null), where the valve would sit at y0 / gain = "
                               f"{float(y_init[i] / plant.dc_gain()[i]):g} %, past its travel [0, 100] %: start at "
                               f"most at gain x 100 = {float(cap[i]):g}, or on the unclipped valve (valve.clip=false)")
+    other_valve = valve_mismatch(controller, plant.clip, plant.boundary)
+    if other_valve:  # allowed (a study reads a policy on both valves), never silent
+        log.warning("%s", other_valve)
     engine = LoopEngine(plant, controller, h)
     engine.reset(y_init, r0)
     r_end = reference(torch.full((1,), (n_steps - 1) * h, dtype=dtype, device=device)).expand(B)

@@ -45,7 +45,6 @@ from valve_torchrl.config import (
     validate_physics,
 )
 from valve_torchrl.controllers import controller_config, make_controller
-from valve_torchrl.controllers.policy import valve_mismatch
 from valve_torchrl.io import atomic_write_bytes, atomic_write_json, guard_fresh
 from valve_torchrl.plant.signals import Waveform
 from valve_torchrl.reporting.stability_figures import FIGURE_FILES, plot_stability
@@ -156,9 +155,6 @@ def record_loop(cfg: StabilityConfig, controller_cfg, reference: Waveform | None
     reference = excitation_reference(cfg) if reference is None else reference
     plant = make_plant(cfg.plant, cfg.valve, h, batch=1, device=resolve_device(cfg.sim.device))
     controller = make_controller(controller_cfg, h, policy=cfg.policy)
-    other_valve = valve_mismatch(controller, cfg.valve.clip, cfg.valve.boundary)
-    if other_valve:  # allowed, never silent
-        log.warning("stability: %s", other_valve)
     res = simulate(
         plant, controller, reference, make_disturbances(cfg.noise), h=h, duration=cfg.sim.duration,
         seed=cfg.seed, y0=cfg.sim.y0, trace_dt=cfg.estimation.sample_dt,
