@@ -184,7 +184,7 @@ def _verdict(parts: Sequence[Part], runs: Sequence[Mapping], valve: str, placed:
         # without a value failing the part, as it does in seeds_met: a seed whose valve travel is below
         # the front's gentlest member (a valve that hardly moves) has no front IAE at its travel, and
         # the arm must not pass on its other seeds alone (1 placed seed of 3 at 0.7 is no median <= 0.8)
-        judged = float(np.median(known + [math.inf] * (len(vals) - len(known)))) if known else None
+        judged = _judged_median(known, len(vals) - len(known))
         out_parts.append({"key": p.key, "label": p.label, "threshold": p.threshold, "median": med,
                           "met": (False if none_placed else None) if judged is None else bool(judged <= p.threshold),
                           "seeds_met": sum(v is not None and v <= p.threshold for v in vals),
@@ -313,15 +313,18 @@ def study_aggregate(study: Mapping[str, Any]) -> dict[str, Any]:
                                  "is not ranked); lower first; ties by the mean median travel"}}
 
 
+def _judged_median(known: Sequence[float], n_without: int) -> float | None:
+    """The median over every seed, the ``n_without`` seeds without a value failing (+inf); None
+    without a known value."""
+    return float(np.median([*known, *[math.inf] * n_without])) if known else None
+
+
 def _judged_ratio(front: Mapping[str, Any]) -> float | None:
-    """The median IAE / front over every seed, a seed the front cannot place counting as failing
-    (+inf), as the verdicts take it (``_verdict``); None without a placed seed, or when the median
-    seed is one the front cannot place (the arm is not ranked)."""
-    values = front["iae_ratio"]["values"]
-    if not values:
-        return None
-    med = float(np.median(values + [math.inf] * len(front["not_placed"])))
-    return med if math.isfinite(med) else None
+    """The median IAE / front over every seed as the verdicts take it (:func:`_judged_median`, a
+    seed the front cannot place failing); None without a placed seed, or when the median seed is
+    one the front cannot place (the arm is not ranked)."""
+    med = _judged_median(front["iae_ratio"]["values"], len(front["not_placed"]))
+    return med if med is not None and math.isfinite(med) else None
 
 
 def _ranking(arms: Mapping[str, Any]) -> list[dict[str, Any]]:
