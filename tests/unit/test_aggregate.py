@@ -57,6 +57,14 @@ def test_quartiles_by_hand():
     q = S.quartiles([5.0, None, 1.0, 3.0])  # None (n/a) skipped: 1, 3, 5
     assert (q["median"], q["q25"], q["q75"], q["n"]) == (3.0, 2.0, 4.0, 3)
     assert S.quartiles([None, None])["median"] is None
+    # NaN (a diverged value) skipped as None is: 1, 3, 5; it used to make every statistic NaN
+    q = S.quartiles([5.0, float("nan"), 1.0, 3.0])
+    assert (q["median"], q["q25"], q["q75"], q["n"], q["values"]) == (3.0, 2.0, 4.0, 3, [5.0, 1.0, 3.0])
+
+
+def test_value_range_skips_nan_and_counts_the_infinite():
+    r = S.value_range([6.0, float("nan"), float("inf"), 2.0, None])  # 2, 6, inf: median 6
+    assert (r["n"], r["median"], r["min"], r["max"], r["n_infinite"]) == (3, 6.0, 2.0, float("inf"), 1)
 
 
 def test_aggregate_medians_iqr_and_beat_counts(results):

@@ -430,6 +430,25 @@ def test_a_nan_trace_value_fails_its_seed_not_the_part(study):
     rest = {p["key"]: p for p in agg["arms"][A]["valves"]["clipped"]["goal"]["parts"]}["expt1_rest"]
     assert rest["n_known"] == 2 and rest["median"] == pytest.approx(1.5)  # 0 and 3, as reported
     assert rest["met"] is True and rest["seeds_met"] == 2  # median(0, 3, inf) = 3 <= 5
+    # The tables: the median of the other two (0, 3: 1.5), marked as over 2 of the 3 seeds. The NaN
+    # used to blank the cell (n/a [n/a, n/a]) while the verdict quoted a median
+    tail = agg["arms"][A]["valves"]["clipped"]["experiments"]["expt1_constant"]["metrics"]["tail_travel"]
+    assert (tail["n"], tail["median"], tail["q25"], tail["q75"]) == (2, 1.5, 0.75, 2.25)
+    md = render_markdown(agg)
+    assert "1.5 [0.75, 2.25] (2/3)" in md and "n/a [n/a, n/a]" not in md
+
+
+def test_a_diverged_iae_counts_as_failing_in_the_ranking(study):
+    """Ratios 0.6, 0.7 and a NaN IAE (a diverged flow; the front still places its travel): the
+    ranking's median over all three counts it failing, median(0.6, 0.7, inf) = 0.7, not the two
+    others' 0.65 (and not NaN, which left the arm unranked)."""
+    arm = _unplaced_arm(study, [(100.0, 30.0), (100.0, 35.0), (100.0, math.nan)])
+    agg = S.study_aggregate(L.load_study(study))
+    ranking = {r["arm"]: r for r in agg["ranking"]}
+    assert ranking[arm]["score"] == pytest.approx(0.7)
+    ratio = agg["arms"][arm]["valves"]["clipped"]["experiments"]["expt2_benchmark"]["front"]["iae_ratio"]
+    assert ratio["n"] == 2 and ratio["median"] == pytest.approx(0.65)
+    assert "0.65 (2/3)" in render_markdown(agg)
 
 
 def test_a_front_part_with_no_seed_placed_is_not_met_and_with_no_front_not_judged(study):

@@ -158,6 +158,9 @@ def test_a_diverged_job_is_aggregated_as_nan_not_a_crash(tmp_path):
     paths = W.run_sweep_aggregation(tmp_path)
     row = json.loads(paths["json"].read_text())["rows"][0]
     assert row["validation_iae"]["median"] == 100.0  # the finite job's value
+    # ... and the table says the median is over 1 of the 2 seeds (it read as if over both)
+    md = paths["md"].read_text()
+    assert "| 2 | 100 (1/2) | 50 (1/2) | 900 (1/2) |" in md
 
 
 def test_not_a_sweep_dir_is_refused(tmp_path):

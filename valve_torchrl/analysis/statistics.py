@@ -66,7 +66,11 @@ def _finite(values: Sequence[float | None]) -> np.ndarray:
 
 # ------------------------------------------------------------------------- description
 def quartiles(values: Sequence[float | None]) -> dict[str, Any]:
-    """Median and interquartile range of `values` (None skipped).
+    """Median and interquartile range of `values` (None and NaN skipped).
+
+    NaN is a diverged value (``plant.metrics.trace_facts`` of a NaN trace): it has no place in a
+    median, and leaving it in made every statistic NaN, so one diverged seed blanked its arm.
+    ``n`` counts the values kept; a caller that must count the others compares it with its seeds.
 
     Returns
     -------
@@ -74,7 +78,7 @@ def quartiles(values: Sequence[float | None]) -> dict[str, Any]:
         ``{"n", "median", "q25", "q75", "values"}``; the statistics are None when no value is
         left (a metric that does not apply). Quartiles use numpy's default linear interpolation.
     """
-    v = np.asarray([x for x in values if x is not None], dtype=float)
+    v = _finite(values)
     if v.size == 0:
         return {"n": 0, "median": None, "q25": None, "q75": None, "values": []}
     q25, med, q75 = np.percentile(v, [25, 50, 75])
@@ -83,14 +87,14 @@ def quartiles(values: Sequence[float | None]) -> dict[str, Any]:
 
 
 def value_range(values: Sequence[float | None]) -> dict[str, Any]:
-    """Median, min and max of `values` (None skipped) and how many are infinite.
+    """Median, min and max of `values` (None and NaN skipped) and how many are infinite.
 
     Returns
     -------
     dict
         ``{"n", "median", "min", "max", "n_infinite"}``; None statistics when no value is left.
     """
-    v = np.asarray([x for x in values if x is not None], dtype=float)
+    v = _finite(values)
     if v.size == 0:
         return {"n": 0, "median": None, "min": None, "max": None, "n_infinite": 0}
     return {"n": int(v.size), "median": float(np.median(v)), "min": float(v.min()),

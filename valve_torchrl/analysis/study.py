@@ -321,9 +321,11 @@ def _judged_median(known: Sequence[float], n_without: int) -> float | None:
 
 def _judged_ratio(front: Mapping[str, Any]) -> float | None:
     """The median IAE / front over every seed as the verdicts take it (:func:`_judged_median`, a
-    seed the front cannot place failing); None without a placed seed, or when the median seed is
-    one the front cannot place (the arm is not ranked)."""
-    med = _judged_median(front["iae_ratio"]["values"], len(front["not_placed"]))
+    seed the front cannot place failing, and so a placed seed whose ratio is NaN, a diverged
+    IAE); None without a placed seed, or when the median seed is one without a value (the arm is
+    not ranked)."""
+    without = len(front["not_placed"]) + front["beyond"]["n"] - front["iae_ratio"]["n"]
+    med = _judged_median(front["iae_ratio"]["values"], without)
     return med if med is not None and math.isfinite(med) else None
 
 

@@ -49,6 +49,17 @@ def verdict_cell(v: Mapping[str, Any]) -> str:
     return f"{word} ({v['seeds_all']}/{v['n']} seeds meet all)"
 
 
+def _of(cell: str, q: Mapping[str, Any], n: int) -> str:
+    """``cell`` (a median of ``q``, :func:`~valve_torchrl.analysis.statistics.quartiles`) marked
+    ``(k/n)`` when it is over fewer than the arm's ``n`` seeds: the others have no value (the
+    front cannot place them, their flow diverged, or the metric does not apply to them)."""
+    return f"{cell} ({q['n']}/{n})" if q["median"] is not None and q["n"] < n else cell
+
+
+#: The tables' note on a median over fewer than the arm's seeds.
+FEWER = "A cell marked (k/n): the median of the k of the arm's n seeds with a value (the others unplaced on the front, or diverged)."
+
+
 def _parts_cell(v: Mapping[str, Any]) -> str:
     cells = []
     for p in v["parts"]:
@@ -92,7 +103,7 @@ def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
     """One row per arm on its own valve, ranked: the screen table."""
     lines = heading(level, "Summary (each arm on its own valve, ranked)") + [
         "Medians over seeds. IAE / front: at the arm's own travel; goal and picture: the verdicts below, "
-        "with the seeds that meet every part.", ""]
+        "with the seeds that meet every part. " + FEWER, ""]
     rows = []
     for i, r in enumerate(agg["ranking"]):
         a = agg["arms"][r["arm"]]
@@ -100,15 +111,16 @@ def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
         e = v["experiments"]
         e1 = e[EXPERIMENTS[0]]["metrics"]
 
-        def med(q):
-            return fmt_number(q["median"])
+        def med(q, n=a["n"]):
+            return _of(fmt_number(q["median"]), q, n)
 
         rows.append([str(i + 1), _arm_cell(r["arm"], a), fmt_number(a["budget_scale"]), a["own_valve"], str(a["n"]),
                      *(x for expt in RANK_EXPERIMENTS for x in (med(e[expt]["front"]["iae_ratio"]),
                                                                 med(e[expt]["metrics"]["valve_travel"]))),
                      med(e1["overshoot_pct"]), med(e1["settling_time_s"]), med(e1["tail_travel"]),
                      f"{v['terminations']['count']}/{v['terminations']['n']}",
-                     verdict_cell(v["goal"]), verdict_cell(v["picture"]), med(a.get("train_wall_s") or {"median": None})])
+                     verdict_cell(v["goal"]), verdict_cell(v["picture"]),
+                     med(a.get("train_wall_s") or {"median": None, "n": 0})])
     return lines + markdown_table(
         ["rank", "arm", "budget", "valve", "seeds", *(f"{_short(x)} {h}" for x in RANK_EXPERIMENTS for h in ("IAE / front", "travel %")),
          "Expt-1 overshoot %", "Expt-1 settling s", "Expt-1 last-500 s travel %", "terminations",
@@ -129,8 +141,9 @@ def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> li
             for expt in RANK_EXPERIMENTS:
                 e = v["experiments"][expt]
                 fr = e["front"]
-                cells += [iqr_cell(e["metrics"]["iae"]), iqr_cell(e["metrics"]["valve_travel"]),
-                          iqr_cell(fr["iae_ratio"]), f"{fr['beyond']['count']}/{fr['beyond']['n']}"]
+                cells += [_of(iqr_cell(q), q, a["n"]) for q in (e["metrics"]["iae"], e["metrics"]["valve_travel"],
+                                                                  fr["iae_ratio"])]
+                cells.append(f"{fr['beyond']['count']}/{fr['beyond']['n']}")
             own = " (own)" if valve == a["own_valve"] else ""
             rows.append([str(rank[r["arm"]]) if valve == a["own_valve"] else "-", _arm_cell(r["arm"], a),
                          str(a["n"]), *cells, f"{valve}{own}"])
@@ -140,7 +153,7 @@ def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> li
         lines += markdown_table(
             ["rank", "arm", "seeds", *(f"{_short(e)} {h}" for e in RANK_EXPERIMENTS
                                        for h in ("IAE", "travel %", "IAE / front", "beyond")), "valve"], rows)
-    lines += [f"Rank (own valve only): {agg['rules']['ranking']}.", ""]
+    lines += [f"Rank (own valve only): {agg['rules']['ranking']}. {FEWER}", ""]
     return lines
 
 
@@ -150,17 +163,18 @@ def _expt1_table(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> lis
         f"Settling: the 2 % band, \"settled\" the seeds that end inside it; at rest: the valve travel over "
         f"the last {fmt_number(agg['rules']['tail_s'])} s (from `trace.csv`); terminations: seeds whose "
         "evaluated flow leaves the training's stop range on any experiment (the evaluation itself cannot "
-        "terminate: it runs the full 2000 s).", ""]
+        "terminate: it runs the full 2000 s). " + FEWER, ""]
     rows = []
     for arm, a in agg["arms"].items():
         for valve, v in a["valves"].items():
             e = v["experiments"][expt]
             m = e["metrics"]
             t = v["terminations"]
-            rows.append([_arm_cell(arm, a), valve, str(a["n"]), iqr_cell(m["iae"]), iqr_cell(m["overshoot_pct"]),
-                         iqr_cell(m["settling_time_s"]), f"{e['settled']['count']}/{e['settled']['n']}",
-                         iqr_cell(m["valve_travel"]), iqr_cell(m["tail_travel"]), iqr_cell(e["front"]["iae_ratio"]),
-                         f"{t['count']}/{t['n']}"])
+            n = a["n"]
+            rows.append([_arm_cell(arm, a), valve, str(n), *(_of(iqr_cell(m[k]), m[k], n) for k in (
+                "iae", "overshoot_pct", "settling_time_s")), f"{e['settled']['count']}/{e['settled']['n']}",
+                *(_of(iqr_cell(q), q, n) for q in (m["valve_travel"], m["tail_travel"], e["front"]["iae_ratio"])),
+                f"{t['count']}/{t['n']}"])
     return lines + markdown_table(["arm", "valve", "seeds", "IAE", "overshoot %", "settling s", "settled",
                                    "travel %", "last-500 s travel %", "IAE / front", "terminations"], rows)
 

@@ -35,13 +35,18 @@ def render_markdown(summary: Mapping[str, Any], title: str = "Sweep") -> str:
         "Validation IAE and valve travel: the final policy on the fixed validation step of the last "
         "stage's plant; final return: mean of the last 50 training episodes (unscaled reward). "
         "A percentile bootstrap of a median only returns values among the seeds: with 3 seeds the "
-        "interval is about their range.", ""]
+        "interval is about their range. A cell marked (k/n): over the k of the n finished seeds with a "
+        "value (a diverged seed's NaN is left out of the median, not counted as a value).", ""]
     rows = []
     for r in summary["rows"]:
         n_bad = len(r["failed"]) + len(r["unfinished"])
-        seeds = f"{len(r['seeds'])}" + (f" (+{n_bad} failed/unfinished)" if n_bad else "")
-        rows.append([r["value"], seeds, *(ci_cell(r[k]["median"], r[k]["ci_low"], r[k]["ci_high"])
-                                          for k, _ in SWEEP_METRICS)])
+        n = len(r["seeds"])
+        seeds = f"{n}" + (f" (+{n_bad} failed/unfinished)" if n_bad else "")
+        cells = []
+        for k, _ in SWEEP_METRICS:
+            cell = ci_cell(r[k]["median"], r[k]["ci_low"], r[k]["ci_high"])
+            cells.append(f"{cell} ({r[k]['n']}/{n})" if r[k]["median"] is not None and r[k]["n"] < n else cell)
+        rows.append([r["value"], seeds, *cells])
     lines += markdown_table(["value", "seeds", *(label for _, label in SWEEP_METRICS)], rows)
     failures = [(r["value"], f) for r in summary["rows"] for f in r["failed"]]
     if failures:
