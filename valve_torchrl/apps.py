@@ -58,7 +58,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 from valve_torchrl.config.compare import config_differences
-from valve_torchrl.io import RunDirError, atomic_write_text
+from valve_torchrl.io import RunDirError, atomic_write_text, read_json
 
 log = logging.getLogger(__name__)
 
@@ -324,8 +324,9 @@ def whole_file(path: Path) -> bool:
 
 
 def _evaluation_finished(cfg: DictConfig, out_dir: Path) -> bool:
-    """``metrics.json`` at the top is written last but for the figure (run_evaluation)."""
-    if not (out_dir / "metrics.json").is_file():
+    """``metrics.json`` at the top is written last but for the figure (run_evaluation); one that
+    cannot be read (truncated, malformed) is no result: the job is redone."""
+    if read_json(out_dir / "metrics.json") is None:
         return False
     return not cfg.get("figures", True) or whole_file(_expected_figure(cfg, out_dir))
 

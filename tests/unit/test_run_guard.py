@@ -180,6 +180,17 @@ def test_a_figure_cut_by_a_kill_is_not_a_finished_result(tmp_path):
     assert not whole_file(tmp_path / "cut.png") and not whole_file(tmp_path / "absent.png")
 
 
+def test_an_unreadable_metrics_json_is_not_a_finished_evaluation(tmp_path):
+    """A truncated metrics.json counted as finished, so resume skipped the job and kept the bad file."""
+    from valve_torchrl.apps import _evaluation_finished
+
+    cfg = OmegaConf.create({"figures": False})
+    (tmp_path / "metrics.json").write_text('{"ddpg": {"iae": 12.5}}')
+    assert _evaluation_finished(cfg, tmp_path)
+    (tmp_path / "metrics.json").write_text('{"ddpg": {"ia')
+    assert not _evaluation_finished(cfg, tmp_path)
+
+
 def _job_cfg(out, num, resume):
     return OmegaConf.create({"resume": resume, "cases": {},
                              "hydra": {"mode": RunMode.MULTIRUN, "output_subdir": None, "runtime": {"output_dir": str(out)},

@@ -311,6 +311,18 @@ def test_an_arm_with_a_missing_evaluation_is_a_clear_error(study):
     assert not (study / "aggregate").exists()  # nothing written
 
 
+def test_an_unreadable_evaluation_is_named_so_and_listed_as_lacking(study):
+    """A truncated metrics.json used to read "no such evaluation" while the study's evaluation step
+    (``study_evaluations``, which only checked that the file exists) never ran it again."""
+    rel = "wear_action/0_obs:valve_position+seed:0"
+    bad = study / "eval" / rel / "clipped" / "expt5_arbitrary" / "metrics.json"
+    bad.write_text(bad.read_text()[:20])
+    with pytest.raises(ValueError, match=re.escape(f"{bad}: present but unreadable") + ".*evaluates that run again"):
+        write_study_aggregate(study)
+    assert not (study / "aggregate").exists()  # nothing written
+    assert [str(d.relative_to(study)) for d, _ in L.study_evaluations(study)] == [f"eval/{rel}/clipped"]
+
+
 def test_a_missing_clipped_evaluation_of_the_authors_valve_is_an_error(study):
     d = study / "eval" / "reading_author" / "0_reading:author_code_rounds+curriculum:graded+seed:0" / "clipped"
     (d / "expt1_constant" / "trace.csv").unlink()

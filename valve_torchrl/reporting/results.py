@@ -470,8 +470,8 @@ def study_evaluations(study_dir: str | Path, experiments=study_analysis.EXPERIME
     runs = _study_runs(study_dir)
     todo = []
 
-    def lacks(d: Path) -> bool:
-        return any(not (d / e / "metrics.json").is_file() for e in experiments)
+    def lacks(d: Path) -> bool:  # an unreadable metrics.json is no result (the evaluate app redoes it)
+        return any(read_json(d / e / "metrics.json") is None for e in experiments)
 
     def valve_keys(valve: str) -> str:
         v = study_analysis.VALVES[valve]
@@ -527,6 +527,9 @@ def load_study(study_dir: str | Path, experiments: Sequence[str] = study_analysi
         for expt in experiments:
             path = d / expt / "metrics.json"
             m = _metrics_of(path, controller)
+            if m is None and path.is_file():
+                raise ValueError(f"{path}: present but unreadable (truncated or malformed JSON); {hint}: "
+                                 "it evaluates that run again")
             if m is None:
                 raise FileNotFoundError(f"{path}: no such evaluation; {hint}")
             if trace:
