@@ -95,8 +95,10 @@ def test_tracking_both_ways(rule):
     bad = {"pid": m(iae=500.0), "ddpg": m(iae=1000.0)}
     assert rule(bad, {"pid": summary(lag_s=3.0), "ddpg": summary(lag_s=30.0)}).verdict == "not reproduced"
     assert rule(good, {"pid": summary(lag_s=3.0), "ddpg": summary(lag_s=30.0)}).verdict == "mixed"
-    # Without a trace only the IAE is judged; within 5 % is not "better".
-    assert rule(good).verdict == "reproduced"
+    # Without a trace the lag is not checked: half the claim, so at best mixed (it read
+    # "reproduced" on the IAE alone); within 5 % is not "better".
+    unchecked = rule(good)
+    assert unchecked.verdict == "mixed" and "lag not checked (no readable trace.csv) ?" in unchecked.evidence
     assert rule({"pid": m(iae=1000.0), "ddpg": m(iae=980.0)}).verdict == "not reproduced"
     assert rule(None).verdict == "not run"
 

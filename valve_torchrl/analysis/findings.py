@@ -145,7 +145,7 @@ FOLLOW_SHARE = 0.8
 #: more than this share of the experiments run with both controllers.
 GENTLER_MAJORITY = 0.5
 
-_OK, _NO = "\u2713", "\u2717"  # check marks in the evidence
+_OK, _NO, _UNCHECKED = "\u2713", "\u2717", "?"  # check marks in the evidence (? : not checked)
 
 
 @dataclass(frozen=True)
@@ -199,7 +199,11 @@ def _ratio(a: float, b: float) -> float:
 
 
 def _rule(key: str, claim: str, rule: str) -> Callable:
-    """Wrap a function returning ``[(evidence, held), ...]`` into one returning a Finding."""
+    """Wrap a function returning ``[(evidence, held), ...]`` into one returning a Finding.
+
+    ``held`` None is a check that could not be made (its data absent): the claim is then at best
+    ``mixed``, never ``reproduced`` on the checks that were made alone.
+    """
 
     def wrap(fn: Callable[..., list[tuple[str, bool]]]) -> Callable[..., Finding]:
         @functools.wraps(fn)
@@ -211,8 +215,10 @@ def _rule(key: str, claim: str, rule: str) -> Callable:
             if not checks:
                 return Finding(key, claim, "not run", "no data", rule)
             held = [ok for _, ok in checks]
-            verdict = "reproduced" if all(held) else "not reproduced" if not any(held) else "mixed"
-            evidence = "; ".join(f"{text} {_OK if ok else _NO}" for text, ok in checks)
+            known = [ok for ok in held if ok is not None]
+            verdict = ("not run" if not known else "reproduced" if all(ok is True for ok in held)
+                       else "not reproduced" if not any(known) else "mixed")
+            evidence = "; ".join(f"{text} {_UNCHECKED if ok is None else _OK if ok else _NO}" for text, ok in checks)
             return Finding(key, claim, verdict, evidence, rule)
 
         judged.key, judged.claim, judged.rule = key, claim, rule
@@ -403,6 +409,8 @@ def tracking(key: str, label: str, experiment: str) -> Callable[..., Finding]:
             lag, lag_pid = _get(trace, RL, "lag_s"), _get(trace, PID, "lag_s")
             checks.append((f"lag RL {fmt_number(lag)} s vs PID {fmt_number(lag_pid)} s",
                            lag_pid > lag + LAG_MARGIN_S))
+        else:  # half the claim unchecked: at best mixed (it read "reproduced" on the IAE alone)
+            checks.append(("lag not checked (no readable trace.csv)", None))
         return checks
 
     return rule
