@@ -473,3 +473,25 @@ def test_run_report_builds_into_the_run(tmp_path):
     out = R.run_report(root)
     assert out == {"sweep": None, "study": None, "aggregate": None, "report": root / "report.md"}
     assert (root / "report.html").is_file()
+
+
+# ------------------------------------------------------------------ Graded-Learning table
+def test_graded_learning_rows_by_hand():
+    """Grade VI, 100 episodes in 60 s against the paper's 2000 in 7.59 h: 455.4x the paper's time
+    and 22.77x per episode ((7.59 h / 2000) / (60 s / 100)); a grade the paper lacks (``nominal``)
+    has no speed-up ("-", it read 0); a stage without its clock reads n/a (it read 0 s and an
+    infinite speed-up); the total is over the paper's grades only (it added ``nominal``)."""
+    from valve_torchrl.reporting.report import grades_rows
+
+    rows = {r[0]: r for r in grades_rows({"stages": [
+        {"grade": "VI", "episodes": 100, "wall_s": 60.0}, {"grade": "nominal", "episodes": 50, "wall_s": 30.0},
+        {"grade": "V", "episodes": 10, "wall_s": None}]})}
+    assert rows["VI"][3:] == ["100", "60", "1", "455.4", "22.77"]
+    assert rows["nominal"][1:] == ["-", "-", "50", "30", "0.5", "-", "-"]
+    assert rows["V"][3:] == ["10", "n/a", "n/a", "n/a", "n/a"]
+    assert rows["IV"][3] == "not run"
+    total = rows["Total (the paper's grades)"]
+    assert total[3] == "110" and total[4:] == ["n/a"] * 4  # V has no clock: no total time either
+    only = {r[0]: r for r in grades_rows({"stages": [{"grade": "VI", "episodes": 100, "wall_s": 60.0}]})}
+    # 39.05 h / 60 s = 2343x; per episode (39.05 h / 8430) / (60 s / 100) = 27.79x
+    assert only["Total"][3:] == ["100", "60", "1", "2343", "27.79"]

@@ -231,29 +231,35 @@ def grades_rows(training: Mapping | None) -> list[list[str]]:
     """
     stages = list((training or {}).get("stages") or [])
 
-    def ours(eps: int, wall: float, p_eps: int, p_h: float) -> list[str]:
+    def ours(mine: list, p_eps: int | None, p_h: float | None) -> list[str]:
+        """Our cells of the stages ``mine``: a speed-up needs the paper's numbers (``-`` for a
+        grade the paper lacks) and every stage's own clock (``n/a`` where one is missing)."""
+        eps = sum(int(s.get("episodes") or 0) for s in mine)
         if not eps:
             return [NOT_RUN] * 5
-        speed = p_h * 3600.0 / wall if wall > 0 else float("inf")
-        per_episode = (p_h * 3600.0 / p_eps) / (wall / eps) if wall > 0 else float("inf")
+        walls = [s.get("wall_s") for s in mine]
+        if any(w is None or not float(w) > 0 for w in walls):
+            return [str(eps), "n/a", "n/a", "n/a", "n/a"]
+        wall = sum(float(w) for w in walls)
+        if p_eps is None:
+            return [str(eps), fmt_number(wall), fmt_number(wall / 60.0), "-", "-"]
+        speed = p_h * 3600.0 / wall
+        per_episode = (p_h * 3600.0 / p_eps) / (wall / eps)
         return [str(eps), fmt_number(wall), fmt_number(wall / 60.0), fmt_number(speed),
                 fmt_number(per_episode)]
 
     rows = []
     for grade, label, p_eps, p_h in GRADES:
-        mine = [s for s in stages if s.get("grade") == grade]
-        eps = sum(int(s.get("episodes") or 0) for s in mine)
-        wall = sum(float(s.get("wall_s") or 0.0) for s in mine)
-        rows.append([label, str(p_eps), fmt_number(p_h), *ours(eps, wall, p_eps, p_h)])
+        rows.append([label, str(p_eps), fmt_number(p_h), *ours([s for s in stages if s.get("grade") == grade],
+                                                               p_eps, p_h)])
     known = {g.option for g in GRADES}
-    for s in stages:  # a grade the paper's table does not have (e.g. ``nominal``)
-        if s.get("grade") not in known:
-            rows.append([str(s.get("grade")), "-", "-",
-                         *ours(int(s.get("episodes") or 0), float(s.get("wall_s") or 0.0), 1, 0.0)])
-    eps = sum(int(s.get("episodes") or 0) for s in stages)
-    wall = sum(float(s.get("wall_s") or 0.0) for s in stages)
-    rows.append(["Total", str(TOTAL_EPISODES), fmt_number(TOTAL_HOURS),
-                 *ours(eps, wall, TOTAL_EPISODES, TOTAL_HOURS)])
+    others = [s for s in stages if s.get("grade") not in known]
+    for s in others:  # a grade the paper's table does not have (e.g. ``nominal``)
+        rows.append([str(s.get("grade")), "-", "-", *ours([s], None, None)])
+    # The total compares like with like: the paper's grades only
+    label = "Total (the paper's grades)" if others else "Total"
+    rows.append([label, str(TOTAL_EPISODES), fmt_number(TOTAL_HOURS),
+                 *ours([s for s in stages if s.get("grade") in known], TOTAL_EPISODES, TOTAL_HOURS)])
     return rows
 
 
