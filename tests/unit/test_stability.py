@@ -238,3 +238,24 @@ def test_a_slow_closed_loop_gets_a_step_horizon_that_covers_its_slowest_mode():
     ref = control.step_response(fast)
     t2, y2 = closed_loop_step(fast)
     assert np.array_equal(t2, ref.time) and np.array_equal(y2, np.asarray(ref.outputs).reshape(-1))
+
+
+@pytest.mark.parametrize("kind", ["foptd", "perturbation", "foptd_perturbed"])
+def test_process_tf_is_the_plant_with_no_spurious_zeros(kind):
+    """1/((s+1)(5s+1)(10s+1)) (times k/(Ts+1) for foptd_perturbed) has no finite zero; ss2tf's
+    round-off left leading coefficients of ~1e-16 that gave zeros at +-4.75e6 rad/s (one in the
+    right half plane) in stability.json."""
+    from valve_torchrl.analysis.stability import process_tf
+    from valve_torchrl.config import PlantConfig
+    from valve_torchrl.plant.process import PERTURBATION_DEN
+
+    plant = PlantConfig(kind=kind)
+    G, delay = process_tf(plant)
+    den = {"foptd": [plant.T, 1.0], "perturbation": PERTURBATION_DEN,
+           "foptd_perturbed": np.polymul([plant.T, 1.0], PERTURBATION_DEN)}[kind]
+    gain = 1.0 if kind == "perturbation" else plant.k
+    assert G.zeros().size == 0
+    expected = control.tf([gain], list(den))
+    w = np.logspace(-3, 1, 9)
+    np.testing.assert_allclose(G(1j * w), expected(1j * w), rtol=1e-9)
+    assert delay == (0.0 if kind == "perturbation" else plant.L)

@@ -158,13 +158,21 @@ def model_doc(fit: TFEstimate, order: ModelOrderConfig, signal: str, msgs: list[
     }
 
 
+#: A numerator coefficient of ``process_tf`` at most this times the largest is ss2tf's round-off.
+ROUND_OFF = 1e-9
+
+
 def process_tf(plant: PlantConfig) -> tuple[control.TransferFunction, float]:
     """The linear process ``G`` of a plant config (delay-free) and its delay, s."""
     from valve_torchrl.plant.process import process_model
 
     model, uses_k_and_L = process_model(plant.kind, plant.T)
     G = control.ss2tf(model.A, model.B[:, None], model.C[None, :], np.zeros((1, 1)))
-    G = control.tf(np.trim_zeros(G.num[0][0], "f"), G.den[0][0])
+    # ss2tf leaves round-off (~1e-16 relative) where a leading numerator coefficient is zero;
+    # kept, it put spurious zeros, some in the right half plane, at ~1e6 rad/s into stability.json
+    num = np.asarray(G.num[0][0], dtype=float)
+    num = np.where(np.abs(num) <= ROUND_OFF * np.max(np.abs(num)), 0.0, num)
+    G = control.tf(np.trim_zeros(num, "f"), G.den[0][0])
     return (plant.k * G, plant.L) if uses_k_and_L else (G, 0.0)
 
 
