@@ -134,6 +134,9 @@ def test_perturbation_plants_use_the_half_rule():
     (lambda: simc_pi(K, 0.0, L, 10.0), r"plant.T must be > 0"),
     (lambda: tuned_gains("magic", plant_foptd("foptd", K, T, L)), r"controller.rule must be one of"),
     (lambda: tuned_gains("amigo", plant_foptd("foptd", K, T, L), 10.0), r"controller.tau_c does not apply"),
+    # the default tau_c = L on a delay-free model: it named tau_c = 0, a value the user never set
+    (lambda: tuned_gains("simc", plant_foptd("foptd", K, T, 0.0)),
+     r"controller.tau_c: SIMC's default \(tight\) tau_c is the model's delay L, and the model has L = 0 s"),
 ])
 def test_bad_tuning_input_names_the_key(call, match):
     with pytest.raises(ConfigError, match=match):

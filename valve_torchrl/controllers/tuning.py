@@ -193,6 +193,9 @@ def plant_foptd(kind: str, k: float, T: float, L: float) -> FOPTD:
 
 
 def _simc(model: FOPTD, tau_c, key):
+    if tau_c is None and not model.L > 0:  # the "tight" default tau_c = L needs a delay
+        raise ConfigError(f"{key}: SIMC's default (tight) tau_c is the model's delay L, and the model has "
+                          f"L = {model.L:g} s; set {key} > 0 s")
     return simc_pi(model.k, model.T, model.L, model.L if tau_c is None else tau_c, key=key)
 
 
