@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -130,6 +131,19 @@ def test_summary_table_medians_and_failures(sweep_dir):
     assert "reward.scale must be > 0, got -1.0" in md
 
 
+@pytest.mark.parametrize(("text", "span"), [
+    ("TypeError: __init__() takes 2", "`TypeError: __init__() takes 2`"),  # rendered as bold "init" before
+    ("a `b` c", "``a `b` c``"), ("`x`", "`` `x` ``"), ("two\nlines", "`two lines`")])
+def test_code_spans_keep_the_text_literal(text, span):
+    from markdown_it import MarkdownIt
+
+    from valve_torchrl.reporting.tables import code
+
+    assert code(text) == span
+    html = MarkdownIt().render(code(text))  # CommonMark: the span's content comes back verbatim
+    assert html == "<p><code>" + text.replace("\n", " ").replace("<", "&lt;") + "</code></p>\n"
+
+
 def test_median_ci_bounds():
     ci = median_ci([1.0, 2.0, 3.0, 4.0, 100.0])
     assert ci["median"] == 3.0 and 1.0 <= ci["ci_low"] <= 3.0 <= ci["ci_high"] <= 100.0
@@ -161,6 +175,28 @@ def test_a_diverged_job_is_aggregated_as_nan_not_a_crash(tmp_path):
     # ... and the table says the median is over 1 of the 2 seeds (it read as if over both)
     md = paths["md"].read_text()
     assert "| 2 | 100 (1/2) | 50 (1/2) | 900 (1/2) |" in md
+
+
+def test_an_unreadable_training_json_is_a_failed_job_naming_the_file(tmp_path):
+    """A truncated record ended the sweep aggregate in a bare JSONDecodeError naming no file."""
+    make_job(tmp_path, 0, ["seed=0"], iae=100.0, travel=50.0, ret=900.0)
+    d = make_job(tmp_path, 1, ["seed=1"], iae=200.0, travel=60.0, ret=800.0)
+    (d / "training.json").write_text((d / "training.json").read_text()[:30])
+    paths = W.run_sweep_aggregation(tmp_path)
+    summary = json.loads(paths["json"].read_text())
+    assert summary["n_failed"] == 1
+    (failed,) = summary["rows"][0]["failed"]
+    assert failed["seed"] == "1" and failed["error"] == f"{d / 'training.json'}: present but unreadable (truncated or malformed JSON)"
+    assert summary["rows"][0]["validation_iae"]["median"] == 100.0
+
+
+def test_a_truncated_trace_is_an_error_naming_the_file(tmp_path):
+    from valve_torchrl.reporting.results import read_trace
+
+    path = tmp_path / "trace.csv"
+    path.write_text("controller,t,r,y,u,x\nddpg,0,1,2,3,4\nddpg,0.1,1,2\n")
+    with pytest.raises(ValueError, match=re.escape(f"{path}: present but unreadable") + r"[\s\S]*Line #3"):
+        read_trace(path)
 
 
 def test_not_a_sweep_dir_is_refused(tmp_path):

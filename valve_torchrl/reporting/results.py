@@ -83,8 +83,18 @@ def read_stability(path: str | Path) -> dict:
 
 
 def read_trace(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
-    """``trace.csv`` (long format) as ``{controller: {column: (N,) array}}``."""
-    data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    """``trace.csv`` (long format) as ``{controller: {column: (N,) array}}``.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be parsed (truncated by a kill, malformed); the message names it
+        (numpy's own names only a line number).
+    """
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    except ValueError as err:
+        raise ValueError(f"{path}: present but unreadable (truncated or malformed CSV): {err}") from err
     data = np.atleast_1d(data)
     names = [n for n in data.dtype.names if n != "controller"]
     out = {}
@@ -612,7 +622,11 @@ def _job(run_dir: Path, error: str | None, planned: dict[str, str]) -> SweepJob:
     overrides = job_overrides(run_dir) or planned
     res_path = run_dir / "training.json"
     if res_path.is_file():
-        return SweepJob(0, run_dir, overrides, "ok", metrics=job_metrics(json.loads(res_path.read_text())))
+        doc = read_json(res_path)
+        if doc is None:  # a record cut by a kill, or edited: the job's result cannot be read
+            return SweepJob(0, run_dir, overrides, "failed",
+                            error=f"{res_path}: present but unreadable (truncated or malformed JSON)")
+        return SweepJob(0, run_dir, overrides, "ok", metrics=job_metrics(doc))
     if error is not None:
         return SweepJob(0, run_dir, overrides, "failed", error=error)
     return SweepJob(0, run_dir, overrides, "unfinished")

@@ -19,7 +19,7 @@ from valve_torchrl.analysis.statistics import CONFIDENCE
 from valve_torchrl.analysis.sweep import SWEEP_METRICS, summarize
 from valve_torchrl.io import atomic_write_json, atomic_write_text
 from valve_torchrl.reporting.results import find_jobs
-from valve_torchrl.reporting.tables import ci_cell, heading, markdown_table
+from valve_torchrl.reporting.tables import ci_cell, code, heading, markdown_table
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ def render_markdown(summary: Mapping[str, Any], title: str = "Sweep") -> str:
     failures = [(r["value"], f) for r in summary["rows"] for f in r["failed"]]
     if failures:
         lines += ["Failed jobs:", ""]
-        lines += [f"- {value}, seed {f['seed']}: {f['error']} (`{f['dir']}`)" for value, f in failures]
+        lines += [f"- {value}, seed {f['seed']}: {code(f['error'])} ({code(f['dir'])})" for value, f in failures]
     return "\n".join(lines).rstrip() + "\n"
 
 

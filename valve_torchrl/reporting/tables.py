@@ -8,17 +8,28 @@ frontier, say) is one call of :func:`markdown_table`.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from valve_torchrl.formatting import fmt_number
 
-__all__ = ["ci_cell", "figure", "heading", "iqr_cell", "markdown_table", "range_cell", "relative_link"]
+__all__ = ["ci_cell", "code", "figure", "heading", "iqr_cell", "markdown_table", "range_cell", "relative_link"]
 
 
 def _cell(v: Any) -> str:
     return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def code(text: Any) -> str:
+    """``text`` as a Markdown code span, literal whatever it holds (``__init__``, ``*``, backticks):
+    the fence is one backtick longer than the longest run inside (CommonMark), a newline a space."""
+    text = str(text).replace("\n", " ")
+    runs = [len(r) for r in re.findall(r"`+", text)]
+    fence = "`" * (max(runs, default=0) + 1)
+    pad = " " if text.startswith("`") or text.endswith("`") else ""
+    return f"{fence}{pad}{text}{pad}{fence}"
 
 
 def markdown_table(header: Sequence[Any], rows: Iterable[Sequence[Any]]) -> list[str]:
