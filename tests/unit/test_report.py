@@ -407,6 +407,16 @@ def test_write_provenance_merges_and_is_reported(tmp_path):
     assert "| train | 110 |" in md and "| eval | 20 |" in md
 
 
+def test_an_unreadable_provenance_is_kept_aside_not_overwritten(tmp_path):
+    """A truncated record was read as empty and overwritten: its steps gone, unseen."""
+    write_provenance(tmp_path, {"train": 5000.0, "eval": 300.0}, finished="2026-01-01T02:00:00")
+    cut = (tmp_path / "provenance.json").read_text()[:40]
+    (tmp_path / "provenance.json").write_text(cut)
+    doc = json.loads(write_provenance(tmp_path, {"report": 5.0}, finished="2026-01-01T03:00:00").read_text())
+    assert doc["steps"] == {"report": 5.0}
+    assert (tmp_path / "provenance.json.unreadable").read_text() == cut
+
+
 def test_write_provenance_default_start_is_finish_minus_steps(tmp_path):
     doc = json.loads(write_provenance(tmp_path, {"a": 30.0, "b": 30.0},
                                       finished="2026-01-01T01:00:00").read_text())

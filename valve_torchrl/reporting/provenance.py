@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import importlib.metadata
+import logging
 import platform
 import subprocess
 import sys
@@ -18,6 +19,8 @@ from pathlib import Path
 
 from valve_torchrl.io import atomic_write_json
 from valve_torchrl.reporting.results import read_json
+
+log = logging.getLogger(__name__)
 
 __all__ = ["PACKAGES", "config_hash", "package_versions", "write_provenance"]
 
@@ -87,7 +90,14 @@ def write_provenance(reproduce_dir: str | Path, steps: Mapping[str, float], *,
         {python, torch, ..., platform}, "git_commit": str or null, "argv": [...]}``.
     """
     path = Path(reproduce_dir) / "provenance.json"
-    old = read_json(path) or {}
+    old = read_json(path)
+    if old is None and path.is_file():
+        # Unreadable (cut by a kill, edited): the steps it held are lost to this record, so it is
+        # kept beside the new one for a person to read, not overwritten unseen
+        aside = path.with_name("provenance.json.unreadable")
+        path.replace(aside)
+        log.error("%s could not be read; moved to %s: the record restarts from this step", path, aside)
+    old = old or {}
     all_steps = {**old.get("steps", {}), **{str(k): float(v) for k, v in steps.items()}}
     end = _as_datetime(finished) or dt.datetime.now(dt.UTC)
     start = _as_datetime(started) or _as_datetime(old.get("started")) or (
