@@ -171,6 +171,18 @@ def test_stability_across_seeds(results):
     assert s["graded"]["gm_db"]["median"] == 12.0 and s["graded"]["gm_db"]["n_infinite"] == 1
 
 
+def test_an_infinite_margin_reads_infinite_after_the_json_round_trip():
+    """The JSON writer stores inf as null; the report renders the aggregate from the JSON, where a
+    range of (6, inf, inf) read "n/a [6, n/a]" while aggregate.md (from memory) read "∞ [6, ∞]"."""
+    from valve_torchrl.io import jsonable
+    from valve_torchrl.reporting.tables import range_cell
+
+    r = S.value_range([6.0, float("inf"), float("inf")])
+    assert range_cell(r) == "\u221e [6, \u221e]"
+    assert range_cell(json.loads(json.dumps(jsonable(r)))) == "\u221e [6, \u221e]"
+    assert range_cell(json.loads(json.dumps(jsonable(S.value_range([None]))))) == "n/a"
+
+
 # ------------------------------------------------------------------ rliable: IQM
 def trimmed_by_hand(values):
     """The middle of sorted values, floor(n/4) dropped at each end (scipy's trim_mean(0.25))."""

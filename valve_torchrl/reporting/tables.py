@@ -72,7 +72,11 @@ def range_cell(r: Mapping[str, Any]) -> str:
     """``median [min, max]`` of :func:`valve_torchrl.analysis.statistics.value_range`, or ``n/a``."""
     if not r["n"]:
         return "n/a"
-    return f"{fmt_number(r['median'])} [{fmt_number(r['min'])}, {fmt_number(r['max'])}]"
+
+    def stat(v):  # with values present, a null statistic is an infinity the JSON writer stored as null
+        return "\u221e" if v is None and r.get("n_infinite") else fmt_number(v)
+
+    return f"{stat(r['median'])} [{stat(r['min'])}, {stat(r['max'])}]"
 
 
 def ci_cell(value: Any, low: Any, high: Any) -> str:
