@@ -209,3 +209,32 @@ def test_a_front_filed_under_another_experiment_is_left_out(tmp_path, caplog):
         fronts = load_fronts(tmp_path, ["expt2_benchmark", "expt5_arbitrary"])
     assert list(fronts) == ["expt5_arbitrary"]
     assert "is the front of expt5_arbitrary, not of expt2_benchmark" in caplog.text
+
+
+def test_a_front_on_disk_that_cannot_be_read_is_named_so_not_absent(tmp_path):
+    """A truncated frontier.json read "no frontier run" in the headline, "frontier.json missing" in
+    the Findings and the same in the study, as if never run."""
+    import json
+
+    from valve_torchrl.analysis.findings import expt2_front, expt5_front
+    from valve_torchrl.analysis.study import _front_summary
+    from valve_torchrl.reporting.results import load_fronts
+
+    for folder in ("expt2_benchmark", "expt5_arbitrary"):
+        (tmp_path / folder).mkdir()
+    bad = tmp_path / "expt2_benchmark" / "frontier.json"
+    bad.write_text(json.dumps(frontier_doc())[:25])
+    fronts = load_fronts(tmp_path, ["expt2_benchmark", "expt5_arbitrary"])  # expt5: no file at all
+    assert list(fronts) == [] and fronts.problems == {
+        "expt2_benchmark": f"{bad} present but unreadable (truncated or malformed JSON)"}
+    rl = {"iae": 100.0, "valve_travel": 50.0}
+    rows = {r["experiment"]: r for r in FC.headline({"expt2_benchmark": {"ddpg": rl}, "expt5_arbitrary": {"ddpg": rl}},
+                                                  fronts, ["expt2_benchmark", "expt5_arbitrary"])}
+    assert rows["expt2_benchmark"]["rl_front"]["status"] == f"{bad} present but unreadable (truncated or malformed JSON)"
+    assert rows["expt5_arbitrary"]["rl_front"]["status"] == "no frontier run"
+    m = {"ddpg": rl, "pid": {"iae": 200.0, "valve_travel": 40.0}}
+    assert f"{bad} present but unreadable" in expt2_front(m, None, fronts.problems["expt2_benchmark"]).evidence
+    assert "frontier/expt5_arbitrary/frontier.json missing" in expt5_front(m, None).evidence
+    summary = _front_summary({"clipped": fronts}, {}, ["expt2_benchmark", "expt5_arbitrary"])["clipped"]
+    assert summary["expt2_benchmark"]["status"].endswith("present but unreadable (truncated or malformed JSON)")
+    assert summary["expt5_arbitrary"]["status"] == "no frontier run"

@@ -647,10 +647,10 @@ def beats_front(key: str, label: str, experiment: str) -> Callable[..., Finding]
            f"RL IAE <= {FRONT_IAE_RATIO_MAX:g} x the front's IAE at RL's valve travel (linear in "
            "log10(travel) between front members); the frontier run's PID equals the evaluation's to "
            f"{CONSISTENCY_RTOL:g} (the same experiment simulated)")
-    def rule(m: Mapping, frontier: FrontierRun | None = None) -> list[tuple[str, bool]]:
+    def rule(m: Mapping, frontier: FrontierRun | None = None, missing: str | None = None) -> list[tuple[str, bool]]:
         _need(m, experiment)
-        if frontier is None:
-            raise _Missing(f"frontier/{experiment}/frontier.json missing")
+        if frontier is None:  # ``missing``: why, when the file is on disk but was left out (front_missing)
+            raise _Missing(missing or f"frontier/{experiment}/frontier.json missing")
         c = compare_with_front(m.get(RL), frontier, m.get(PID))
         if c["status"] is not None:
             raise _Missing(c["status"])
@@ -677,6 +677,11 @@ def _expt6_traces(traces: Mapping[str, Mapping]) -> dict[str, Mapping]:
     return {c: traces[f"expt6_perturbation/{c}"] for c in _EXPT6_CASES if f"expt6_perturbation/{c}" in traces}
 
 
+def _problem(fronts: Mapping, experiment: str) -> str | None:
+    """Why the frontier.json of ``experiment`` on disk was left out (``front_comparison.Fronts``), or None."""
+    return (getattr(fronts, "problems", None) or {}).get(experiment)
+
+
 #: Every finding: the paper's claims in the paper's order, then the claims beyond the paper (the
 #: tracking-wear front). Each entry is ``(rule, inputs)``, where ``inputs(results, traces, fronts)``
 #: returns the rule's arguments from the experiments that ran (``{experiment: metrics.json}``, those
@@ -697,9 +702,9 @@ FINDINGS: tuple[tuple[Callable[..., Finding], Callable[[Mapping, Mapping, Mappin
     (expt6_pid_follows, lambda r, t, f: (r.get("expt6_perturbation"), _expt6_traces(t), r.get("expt2_benchmark"),
                                          t.get("expt2_benchmark"))),
     (valve_wear, lambda r, t, f: (r,)),
-    (expt1_front, lambda r, t, f: (r.get("expt1_constant"), f.get("expt1_constant"))),
-    (expt2_front, lambda r, t, f: (r.get("expt2_benchmark"), f.get("expt2_benchmark"))),
-    (expt5_front, lambda r, t, f: (r.get("expt5_arbitrary"), f.get("expt5_arbitrary"))),
+    (expt1_front, lambda r, t, f: (r.get("expt1_constant"), f.get("expt1_constant"), _problem(f, "expt1_constant"))),
+    (expt2_front, lambda r, t, f: (r.get("expt2_benchmark"), f.get("expt2_benchmark"), _problem(f, "expt2_benchmark"))),
+    (expt5_front, lambda r, t, f: (r.get("expt5_arbitrary"), f.get("expt5_arbitrary"), _problem(f, "expt5_arbitrary"))),
 )
 
 

@@ -47,9 +47,12 @@ __all__ = [
     "EXPERIMENTS",
     "FRONT_IAE_RATIO_MAX",
     "FrontierRun",
+    "Fronts",
+    "NO_FRONT",
     "PID",
     "RL",
     "compare_with_front",
+    "front_missing",
     "headline",
     "seeds_front_distances",
 ]
@@ -67,6 +70,25 @@ FRONT_IAE_RATIO_MAX = 0.95
 #: The frontier run's PID and the evaluation's agree to this (relative) when both simulated the
 #: same experiment: they are the same computation (measured: bit for bit on the seed-0 run).
 CONSISTENCY_RTOL = 1e-6
+
+
+#: Why an experiment has no front to compare with, when no frontier.json is on disk.
+NO_FRONT = "no frontier run"
+
+
+class Fronts(dict):
+    """``{experiment: FrontierRun}`` as loaded (``reporting.results.load_fronts``), and
+    ``problems``: ``{experiment: why its frontier.json, on disk, was left out}`` (unreadable,
+    malformed, another experiment's front), so that the tables say so, not "no frontier run"."""
+
+    def __init__(self, *args, problems: Mapping[str, str] | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.problems = dict(problems or {})
+
+
+def front_missing(fronts: Mapping[str, Any] | None, experiment: str) -> str:
+    """Why ``fronts`` has no front of ``experiment``: its problem (:class:`Fronts`), else :data:`NO_FRONT`."""
+    return (getattr(fronts, "problems", None) or {}).get(experiment) or NO_FRONT
 
 
 @dataclass(frozen=True)
@@ -151,7 +173,8 @@ def consistency(frontier: FrontierRun, pid: Mapping[str, Any] | None, rtol: floa
 
 
 def compare_with_front(controller: Mapping[str, Any] | None, frontier: FrontierRun | None,
-                       pid: Mapping[str, Any] | None = None, *, name: str = "RL") -> dict[str, Any]:
+                       pid: Mapping[str, Any] | None = None, *, name: str = "RL",
+                       missing: str = NO_FRONT) -> dict[str, Any]:
     """A controller's evaluation placed against a frontier run's (IAE, travel) front.
 
     Parameters
@@ -177,8 +200,8 @@ def compare_with_front(controller: Mapping[str, Any] | None, frontier: FrontierR
     out: dict[str, Any] = {"iae": None, "valve_travel": None, "front_iae": None, "iae_ratio": None,
                            "front_travel": None, "travel_ratio": None, "beats": None, "beyond": None,
                            "consistency": None, "status": None}
-    if frontier is None:
-        return {**out, "status": "no frontier run"}
+    if frontier is None:  # ``missing``: why (front_missing)
+        return {**out, "status": missing}
     if not isinstance(controller, Mapping) or controller.get("iae") is None or controller.get("valve_travel") is None:
         return {**out, "status": f"{name} not evaluated"}
     ok, words = consistency(frontier, pid)
@@ -240,11 +263,11 @@ def headline(results: Mapping[str, Mapping | None], fronts: Mapping[str, Frontie
         ratio = None
         if wear(rl) and wear(pid) and pid["iae"] and pid["valve_travel"]:  # both measured, the PID's nonzero
             ratio = {"iae": rl["iae"] / pid["iae"], "valve_travel": rl["valve_travel"] / pid["valve_travel"]}
-        fr = fronts.get(expt)
+        fr, missing = fronts.get(expt), front_missing(fronts, expt)
         rows.append({
             "experiment": expt, "rl": wear(rl), "pid": wear(pid), "rl_over_pid": ratio,
-            "rl_front": compare_with_front(rl, fr, pid, name="RL"),
-            "pid_front": compare_with_front(pid, fr, pid, name="the PID"),
+            "rl_front": compare_with_front(rl, fr, pid, name="RL", missing=missing),
+            "pid_front": compare_with_front(pid, fr, pid, name="the PID", missing=missing),
             "frontier": None if fr is None else {"family": fr.family, "mode": fr.mode, "n_members": fr.n_members,
                                                  "source": fr.source},
         })
@@ -279,7 +302,7 @@ def seeds_front_distances(runs: Sequence[Mapping[str, Any]], experiments: Sequen
     for expt in experiments:
         fr = fronts.get(expt)
         if fr is None:
-            out["experiments"][expt] = {"status": "no frontier run", "consistency": None, "source": None,
+            out["experiments"][expt] = {"status": front_missing(fronts, expt), "consistency": None, "source": None,
                                         "n_policies": 0}
             continue
         ok, words = consistency(fr, pid.get(expt))

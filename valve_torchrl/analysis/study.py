@@ -40,7 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from valve_torchrl.analysis.front_comparison import FrontierRun, compare_with_front, consistency
+from valve_torchrl.analysis.front_comparison import (
+    FrontierRun,
+    compare_with_front,
+    consistency,
+    front_missing,
+)
 from valve_torchrl.analysis.statistics import quartiles
 
 __all__ = [
@@ -212,7 +217,7 @@ def _front_summary(fronts: Mapping[str, Mapping[str, FrontierRun]], pid: Mapping
         for expt in experiments:
             fr = by_expt.get(expt)
             if fr is None:
-                out.setdefault(valve, {})[expt] = {"status": "no frontier run", "source": None}
+                out.setdefault(valve, {})[expt] = {"status": front_missing(by_expt, expt), "source": None}
                 continue
             ok, words = consistency(fr, (pid.get(valve) or {}).get(expt))
             out.setdefault(valve, {})[expt] = {
@@ -267,9 +272,10 @@ def study_aggregate(study: Mapping[str, Any]) -> dict[str, Any]:
             for expt in experiments:
                 rows = [(r["evals"].get(valve) or {}).get(expt) for r in runs]
                 fr = (fronts.get(valve) or {}).get(expt)
+                missing = front_missing(fronts.get(valve), expt)
                 cs = []
                 for r, m in zip(runs, rows, strict=True):
-                    c = compare_with_front(m, fr, (pid.get(valve) or {}).get(expt), name=r["name"])
+                    c = compare_with_front(m, fr, (pid.get(valve) or {}).get(expt), name=r["name"], missing=missing)
                     placed[r["name"]][expt] = c
                     cs.append((r, c))
                 done = [c for _, c in cs if c["status"] is None]

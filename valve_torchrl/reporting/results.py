@@ -53,7 +53,7 @@ from valve_torchrl.analysis import study as study_analysis
 from valve_torchrl.analysis.aggregate import PID, RL
 from valve_torchrl.analysis.findings import TRACES, trace_summary
 from valve_torchrl.analysis.front_comparison import EXPERIMENTS as FRONT_EXPERIMENTS
-from valve_torchrl.analysis.front_comparison import FrontierRun
+from valve_torchrl.analysis.front_comparison import FrontierRun, Fronts
 from valve_torchrl.analysis.sweep import SweepJob, job_metrics
 from valve_torchrl.config.compare import flatten, ignored, train_defaults
 from valve_torchrl.io import read_json
@@ -104,29 +104,34 @@ def read_trace(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def load_fronts(frontier_dir: str | Path, experiments=FRONT_EXPERIMENTS) -> dict[str, FrontierRun]:
+def load_fronts(frontier_dir: str | Path, experiments=FRONT_EXPERIMENTS) -> Fronts:
     """``<frontier_dir>/<experiment>/frontier.json`` of each experiment that has one.
 
     Returns
     -------
     dict
-        ``{experiment: FrontierRun}``; an absent file is left out, an unreadable one too, and one
-        whose ``experiment`` is another (both logged).
+        :class:`~valve_torchrl.analysis.front_comparison.Fronts`, ``{experiment: FrontierRun}``;
+        an absent file is left out, an unreadable or malformed one too, and one whose
+        ``experiment`` is another (logged, and named with why in ``problems``).
     """
-    out = {}
+    out, problems = {}, {}
     for expt in experiments:
         path = Path(frontier_dir) / expt / "frontier.json"
         doc = read_json(path)
         if doc is None:
+            if path.is_file():
+                problems[expt] = f"{path} present but unreadable (truncated or malformed JSON)"
             continue
         if doc.get("experiment") not in (None, expt):  # copied into the wrong folder: no front of expt
             log.error("%s is the front of %s, not of %s: left out", path, doc.get("experiment"), expt)
+            problems[expt] = f"{path} is the front of {doc.get('experiment')}, not of {expt}"
             continue
         try:
             out[expt] = FrontierRun.from_json(doc, source=str(path))
         except (KeyError, IndexError, TypeError, ValueError) as err:
             log.warning("cannot read the front of %s: %s", path, err)
-    return out
+            problems[expt] = f"{path} present but malformed ({type(err).__name__}: {err})"
+    return Fronts(out, problems=problems)
 
 
 # --------------------------------------------------------------------- reproduce run
