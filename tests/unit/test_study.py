@@ -261,6 +261,8 @@ def test_a_bang_bang_arm_fails_and_a_termination_is_counted(study):
     parts = {p["key"]: p for p in b["goal"]["parts"]}
     assert not parts["expt2_travel"]["met"] and not parts["no_termination"]["met"]
     assert b["goal"]["met"] is False and b["goal"]["seeds_all"] == 0
+    # the part's "median" is the count of terminated seeds: said so (it read "no_termination 1 ✗ 1/2")
+    assert "no_termination 1 terminated \u2717 1/2" in render_markdown(agg)
     # The ranking rule: the mean of the Expt-2 and Expt-5 median IAE ratios, own valve, lower first.
     assert [r["arm"] for r in agg["ranking"]][:2] == [A, B] or agg["ranking"][0]["arm"] == A
     assert agg["ranking"][0]["score"] == pytest.approx(0.7)

@@ -21,7 +21,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from valve_torchrl.analysis.study import EXPERIMENTS, RANK_EXPERIMENTS, study_aggregate  # noqa: E402
+from valve_torchrl.analysis.study import (  # noqa: E402
+    EXPERIMENTS,
+    NO_TERMINATION,
+    RANK_EXPERIMENTS,
+    study_aggregate,
+)
 from valve_torchrl.formatting import fmt_number  # noqa: E402
 from valve_torchrl.io import atomic_write_json, atomic_write_text  # noqa: E402
 from valve_torchrl.reporting.results import load_study  # noqa: E402
@@ -64,6 +69,8 @@ def _parts_cell(v: Mapping[str, Any]) -> str:
     cells = []
     for p in v["parts"]:
         med = "n/a" if p["median"] is None else fmt_number(p["median"])
+        if p["key"] == NO_TERMINATION and p["median"] is not None:  # its "median" is the count of seeds terminated
+            med = f"{med} terminated"
         if p["median"] is not None and p.get("n_known", p["n"]) < p["n"]:  # the others fail the part
             med += f" (median of the {p['n_known']} with a value)"
         mark = {True: "\u2713", False: "\u2717", None: "?"}[p["met"]]
