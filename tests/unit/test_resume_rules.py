@@ -110,3 +110,62 @@ def test_apply_learning_rates_sets_each_group_and_names_the_changes():
     changes = apply_learning_rates(optim, [1e-4, 5e-3], "src.pt", ["agent.lr_actor", "agent.lr_critic"])
     assert changes == ["agent.lr_critic 0.001 -> 0.005"]
     assert [g["lr"] for g in optim.param_groups] == [1e-4, 5e-3]
+
+
+# ------------------------------------------------------------------ another plan's directory
+def _snapshot(root):
+    return {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in root.rglob("*") if p.is_file()}
+
+
+def _graded_run(root):
+    """What a finished graded run leaves: its seven stages, its policy.pt and training.json (stand-ins)."""
+    for i, grade in enumerate(("I_1", "I_2", "II", "III", "IV", "V", "VI"), 1):
+        d = root / "stages" / f"0{i}_{grade}"
+        d.mkdir(parents=True)
+        (d / "checkpoint.pt").write_bytes(b"graded stage")
+    (root / "policy.pt").write_bytes(b"graded policy")
+    (root / "training.json").write_text('{"curriculum": "graded"}')
+
+
+@pytest.mark.parametrize(("overrides", "match"), [
+    # a graded run resumed as direct trained stages/01_VI beside its stages and published over it
+    (["curriculum=direct"], r"holds stages this plan does not have: \['01_I_1', '02_I_2'"),
+    (["grade=I_1", "train.episodes=5"], r"holds a curriculum's stages .*this plan is one stage"),
+    (["curriculum=direct", "train.agents=2"], r"holds a single run's results \(\['policy.pt', 'stages', 'training.json'\]"),
+])
+def test_a_resume_by_another_plan_is_refused_and_touches_nothing(app_cfg, tmp_path, overrides, match):
+    from valve_torchrl.training.agents import run_agents
+    from valve_torchrl.training.curriculum import run_training
+
+    _graded_run(tmp_path)
+    before = _snapshot(tmp_path)
+    plan = app_cfg("train", [*overrides, "resume=true", "agent.compile=false", "train.progress=false"])
+    with pytest.raises(RunDirError, match=match):
+        (run_agents if plan.agents else run_training)(plan, tmp_path)
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_stacked_run_resumed_alone_or_with_other_agents_is_refused(app_cfg, tmp_path):
+    """Resumed without train.agents, a stacked run trained a single run at its top; with another N
+    or seed, new agent directories beside the old ones."""
+    import json
+
+    from valve_torchrl.training.agents import run_agents
+    from valve_torchrl.training.curriculum import run_training
+
+    listing = {"n_agents": 2, "agents_matmul": "per_agent", "curriculum": "single", "axes": {},
+               "agents": [{"index": 0, "dir": "0_seed:0", "seed": 0}, {"index": 1, "dir": "1_seed:1", "seed": 1}],
+               "finished": False}
+    (tmp_path / "agents.json").write_text(json.dumps(listing))
+    for d in ("0_seed:0", "1_seed:1"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "checkpoint.pt").write_bytes(b"agent")
+    before = _snapshot(tmp_path)
+    common = ["grade=I_1", "train.episodes=5", "resume=true", "agent.compile=false", "train.progress=false"]
+    with pytest.raises(RunDirError, match=r"holds a run of several agents \(agents.json\); resume it with its train.agents"):
+        run_training(app_cfg("train", common), tmp_path)
+    with pytest.raises(RunDirError, match=r"n_agents: 2 on disk, 3 now"):
+        run_agents(app_cfg("train", [*common, "train.agents=3"]), tmp_path)
+    with pytest.raises(RunDirError, match=r"agents: .*'seed': 0.* on disk, .*'seed': 5.* now"):
+        run_agents(app_cfg("train", [*common, "train.agents=2", "seed=5"]), tmp_path)
+    assert _snapshot(tmp_path) == before

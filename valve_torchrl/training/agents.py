@@ -48,6 +48,7 @@ seeds study finds the N runs, not N + 1.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import statistics
@@ -74,7 +75,7 @@ from valve_torchrl.agents.stacking import (
 )
 from valve_torchrl.config import ConfigError, TrainConfig
 from valve_torchrl.envs.agents_env import make_agents_env
-from valve_torchrl.io import atomic_write_json, guard_fresh, read_json, same_json
+from valve_torchrl.io import atomic_write_json, guard_fresh, jsonable, read_json, same_json
 from valve_torchrl.simulation import make_disturbances, resolve_device
 from valve_torchrl.training.curriculum import (
     CurvesPlotter,
@@ -94,6 +95,8 @@ from valve_torchrl.training.resume import (
     announce_fresh_start,
     apply_learning_rates,
     check_resume,
+    check_resume_agents,
+    check_resume_layout,
     continue_to_budget,
     learning_rates,
     lr_keys,
@@ -168,17 +171,21 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
     if typed.threads:
         torch.set_num_threads(typed.threads)
     dirs = [out_dir / run.name for run in runs]
+    single = typed.curriculum.stages is None
+    listing = {"n_agents": len(runs), "agents_matmul": plan.cfg.train.agents_matmul,
+               "curriculum": typed.curriculum.name,
+               "axes": {key: list(values) for key, values in plan.cfg.train.axes.items()},
+               "agents": [{"index": run.index, "dir": run.name, **run.values} for run in runs]}
     if not typed.resume:
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json", *RUN_FILES))
         for d in dirs:
             guard_fresh(d, (*STAGE_FILES, "stages", "training.json"))
     else:
-        for d in dirs:
+        # the listing as JSON holds it (a tuple axis reads back a list): compared with the file
+        check_resume_agents(out_dir, json.loads(json.dumps(jsonable(listing))))
+        for d, st in zip(dirs, stages, strict=True):
+            check_resume_layout(d, [stage_dir_of(d, x, single) for x in st], single)
             announce_fresh_start(d)
-    listing = {"n_agents": len(runs), "agents_matmul": plan.cfg.train.agents_matmul,
-               "curriculum": typed.curriculum.name,
-               "axes": {key: list(values) for key, values in plan.cfg.train.axes.items()},
-               "agents": [{"index": run.index, "dir": run.name, **run.values} for run in runs]}
     if not (out_dir / AGENTS_FILE).exists():  # first: a re-run finds it, and refuses or resumes
         atomic_write_json(out_dir / AGENTS_FILE, {**listing, "finished": False})
     for run, d in zip(runs, dirs, strict=True):
@@ -186,7 +193,6 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         if on_agent_dir is not None:
             on_agent_dir(run.index, d)
     t0 = time.perf_counter()
-    single = typed.curriculum.stages is None
     summaries = [new_summary(run.plan.cfg) for run in runs]
     prev: list[Path | None] = [Path(typed.init_from) if typed.init_from else None] * len(runs)
     for k in range(len(stages[0])):

@@ -50,7 +50,7 @@ from valve_torchrl.io import (
 from valve_torchrl.training.keep import KEEP_RULES
 from valve_torchrl.training.loggers import LOGGERS
 from valve_torchrl.training.plan import TrainPlan
-from valve_torchrl.training.resume import announce_fresh_start
+from valve_torchrl.training.resume import announce_fresh_start, check_resume_layout
 from valve_torchrl.training.stage import STAGE_FILES, StageResult, StageSpec, train_stage
 
 log = logging.getLogger(__name__)
@@ -114,14 +114,29 @@ def plan_stages(plan: TrainPlan) -> list[StageSpec]:
             raise ConfigError(f"{err} (in curriculum stage {i + 1}, grade {stage_cfg.grade.name})") from None
     if cur.stages is None:
         episodes = cfg.train.episodes or cfg.grade.episodes
-        return [StageSpec(name=cfg.grade.name, cfg=plan.stage_cfgs[0], episodes=max(1, math.ceil(episodes * cur.budget_scale)),
+        return [StageSpec(name=cfg.grade.name, cfg=plan.stage_cfgs[0], episodes=scaled_budget(episodes, cur.budget_scale),
                           promote_window=cur.promote_window)]
     if len(plan.stage_cfgs) != len(cur.stages):
         raise ConfigError(f"curriculum.stages: {len(cur.stages)} stages but {len(plan.stage_cfgs)} stage configs")
-    return [StageSpec(name=f"{i + 1:02d}_{stage_cfg.grade.name}", cfg=stage_cfg,
-                      episodes=max(1, math.ceil(st.episodes * cur.budget_scale)), promote_at=st.promote_at,
-                      promote_window=cur.promote_window, seed_offset=i)
-            for i, (st, stage_cfg) in enumerate(zip(cur.stages, plan.stage_cfgs, strict=True))]
+    specs = [StageSpec(name=f"{i + 1:02d}_{stage_cfg.grade.name}", cfg=stage_cfg,
+                       episodes=scaled_budget(st.episodes, cur.budget_scale), promote_at=st.promote_at,
+                       promote_window=cur.promote_window, seed_offset=i)
+             for i, (st, stage_cfg) in enumerate(zip(cur.stages, plan.stage_cfgs, strict=True))]
+    for spec in specs:  # a rule that cannot fire is worth a word (small budgets are legitimate)
+        if spec.promote_at is not None and spec.promote_window > spec.episodes:
+            log.warning("curriculum stage %s: promote_at = %g can never promote: its budget of %d episodes is "
+                        "below curriculum.promote_window = %d (a full window is needed)", spec.name, spec.promote_at,
+                        spec.episodes, spec.promote_window)
+    return specs
+
+
+def scaled_budget(episodes: int, scale: float) -> int:
+    """``episodes`` x ``curriculum.budget_scale``, rounded up, at least 1.
+
+    The product is rounded to 9 decimals first: 100 x 0.07 is 7.000000000000001 in floating point,
+    which ``ceil`` alone took to 8 episodes.
+    """
+    return max(1, math.ceil(round(episodes * scale, 9)))
 
 
 def _final_return(returns: list[float], window: int) -> float:
@@ -147,14 +162,15 @@ def run_training(plan: TrainPlan, out_dir: str | Path, on_round=None, on_start=N
     if typed.threads:  # 1 by default: the small networks lose more to thread hand-offs than they gain
         torch.set_num_threads(typed.threads)
     single = typed.curriculum.stages is None
+    dirs = [stage_dir_of(out_dir, stage, single) for stage in stages]
     if not typed.resume:
         guard_fresh(out_dir, (*STAGE_FILES, "stages", "training.json"))
     else:
+        check_resume_layout(out_dir, dirs, single)
         announce_fresh_start(out_dir)
     t0 = time.perf_counter()
     summary = new_summary(typed)
     prev_ckpt = Path(typed.init_from) if typed.init_from else None
-    dirs = [stage_dir_of(out_dir, stage, single) for stage in stages]
     for i, (stage, stage_dir) in enumerate(zip(stages, dirs, strict=True)):
         res = train_stage(
             stage, stage_dir, init_from=prev_ckpt, carry_replay=typed.curriculum.carry_replay and i > 0,

@@ -131,6 +131,80 @@ def continue_to_budget(state, budget: int, where: str, *, may_extend: bool) -> b
     return True
 
 
+#: The file naming a stacked run's agents (``training.plan.AGENTS_FILE``; repeated here, a layer below).
+_AGENTS_FILE = "agents.json"
+
+
+def check_resume_layout(out_dir: Path, planned: list[Path], single: bool) -> None:
+    """``resume=true``: refuse, before anything trains, a run directory laid out by another plan.
+
+    ``planned`` holds the directories of the plan's stages (``out_dir`` itself for one stage).
+    The config check of a resume compares each planned stage's own checkpoint; a stage the plan
+    does not name was never looked at, and a planned stage without a checkpoint trained fresh. So
+    a graded run resumed as ``curriculum=direct`` trained a new ``stages/01_VI`` beside its seven
+    stages and published its ``policy.pt`` and ``training.json`` over the graded run's; a stacked
+    run resumed without ``train.agents`` trained a single run at its top. Refused instead:
+
+    - a stacked run's directory (``agents.json``) resumed as one run;
+    - a curriculum's ``stages/`` resumed as one stage, a one-stage run (its ``checkpoint.pt`` at
+      the top) resumed as a curriculum;
+    - a stage directory on disk that the plan does not name.
+
+    Raises
+    ------
+    RunDirError
+        Naming what is on disk and the setting that would resume it.
+    """
+    out_dir = Path(out_dir)
+    if (out_dir / _AGENTS_FILE).exists():
+        raise RunDirError(f"{out_dir} holds a run of several agents ({_AGENTS_FILE}); resume it with its "
+                          "train.agents (and train.axes), or choose a new run directory")
+    stages_dir = out_dir / "stages"
+    if single and stages_dir.is_dir() and any(stages_dir.iterdir()):
+        raise RunDirError(f"{out_dir} holds a curriculum's stages ({stages_dir}); this plan is one stage. "
+                          "Resume it with its curriculum, or choose a new run directory")
+    if not single and (out_dir / "checkpoint.pt").exists():
+        raise RunDirError(f"{out_dir} holds a one-stage run (its checkpoint.pt); this plan is a curriculum. "
+                          "Resume it as it ran, or choose a new run directory")
+    if not single and stages_dir.is_dir():
+        names = {Path(d).name for d in planned}
+        foreign = sorted(d.name for d in stages_dir.iterdir() if d.is_dir() and d.name not in names)
+        if foreign:
+            raise RunDirError(f"{stages_dir} holds stages this plan does not have: {foreign} (it plans "
+                              f"{sorted(names)}); another curriculum ran here. Resume it with that "
+                              "curriculum, or choose a new run directory")
+
+
+def check_resume_agents(out_dir: Path, listing: dict) -> None:
+    """``resume=true`` of a stacked run: refuse a directory whose ``agents.json`` lists other agents
+    (another ``train.agents``, ``seed`` or ``train.axes``: new agent directories would train beside
+    the old ones, orphaned) or that holds a single run's results at its top."""
+    import json
+
+    out_dir = Path(out_dir)
+    top = [n for n in ("checkpoint.pt", "policy.pt", "metrics.csv", "stages", "training.json") if (out_dir / n).exists()]
+    if top:
+        raise RunDirError(f"{out_dir} holds a single run's results ({top}); this plan stacks "
+                          f"{listing['n_agents']} agents. Resume it without train.agents, or choose a new run directory")
+    path = out_dir / _AGENTS_FILE
+    if not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise RunDirError(f"{path}: present but unreadable ({err}); the run it lists cannot be checked") from None
+    # each agent's entry as planned (a finished run adds its objective and final return to it); the
+    # lists may differ in length (another train.agents): the surplus stays and the comparison names it
+    planned = [{k: a.get(k) for k in new} for a, new in zip(old.get("agents") or [], listing["agents"], strict=False)]
+    old = {**old, "agents": planned + (old.get("agents") or [])[len(planned):]}
+    keys = ("n_agents", "curriculum", "axes", "agents")
+    differ = [k for k in keys if old.get(k) != listing.get(k)]
+    if differ:
+        words = "; ".join(f"{k}: {old.get(k)!r} on disk, {listing.get(k)!r} now" for k in differ)
+        raise RunDirError(f"{out_dir} holds another set of agents ({path}): {words}. Resume it with its "
+                          "train.agents, seed and train.axes, or choose a new run directory")
+
+
 def announce_fresh_start(out_dir: Path) -> None:
     """``resume=true`` where no checkpoint is: say that training starts from scratch."""
     if not any(Path(out_dir).glob("checkpoint.pt")) and not any(Path(out_dir).glob("stages/*/checkpoint.pt")):
