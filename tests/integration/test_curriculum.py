@@ -78,6 +78,37 @@ def test_promotion_rule_on_a_stubbed_return_sequence():
     assert _promotion(rets, None, 50) is None
 
 
+def test_scaled_budgets_by_hand():
+    from valve_torchrl.training.curriculum import scaled_budget
+
+    # 100 x 0.07 is 7.000000000000001 in floating point: ceil alone made it 8
+    assert scaled_budget(100, 0.07) == 7
+    assert (scaled_budget(930, 0.2), scaled_budget(8430, 0.2), scaled_budget(930, 0.002), scaled_budget(5, 0.01)) == \
+        (186, 1686, 2, 1)
+
+
+def test_a_promotion_that_cannot_fire_is_named(app_cfg, caplog):
+    import logging
+
+    from valve_torchrl.training.curriculum import plan_stages
+
+    over = [*TWO, "curriculum.stages=[{grade:I_1,episodes:30,promote_at:20},{grade:II,episodes:10}]"]
+    with caplog.at_level(logging.WARNING, logger="valve_torchrl.training.curriculum"):
+        plan_stages(app_cfg("train", over))
+    assert ("01_I_1: promote_at = 20 can never promote: its budget of 30 episodes is below "
+            "curriculum.promote_window = 50") in caplog.text
+
+
+def test_promotion_is_checked_at_every_episode_of_a_round():
+    """Two rounds of 50: the window of episodes 3-52 has mean (23 x 0 + 25 x 1700 + 2 x 2000) / 50
+    = 930 >= 900, first; checked at the round's end alone (episodes 51-100, mean 400) it was missed."""
+    rets = [0.0] * 25 + [1700.0] * 25 + [2000.0] * 10 + [0.0] * 40
+    assert _promotion(rets[:50], 900.0, 50, n_new=50) is None  # round 1: mean 850
+    reason = _promotion(rets, 900.0, 50, n_new=50)
+    assert reason == "mean return 930.0 over episodes 3-52 reached promote_at = 900"
+    assert _promotion(rets, 900.0, 50, n_new=1) is None  # the last window alone: 400
+
+
 def test_promotion_ends_a_stage_early_and_says_why(app_cfg, tmp_path):
     over = [*TWO, "curriculum.stages=[{grade:I_1,episodes:60,promote_at:-1000},{grade:II,episodes:10}]",
             "curriculum.promote_window=20"]

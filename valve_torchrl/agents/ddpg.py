@@ -252,9 +252,13 @@ def make_exploration(actor, action_spec, kind: str, sigma_pct: float, decay: flo
                      dt: float = 1.0):
     """Exploratory policy ``actor -> noise``, and the noise module (``kind``: a name of ``EXPLORATION``).
 
-    ``sigma_pct`` is in valve-% units (SPEC: 1.5 % of the 100 % travel). The action spans
-    ``action_span(action_spec)`` units for the travel: [-1, 1] (the affine map), so
-    ``2 sigma_pct / 100`` in action units (0.03); or 100 (the action in %), so ``sigma_pct``.
+    ``sigma_pct`` is a percentage of the action's span (SPEC: 1.5 % of the 100 % travel). The
+    action spans ``action_span(action_spec)`` units: [-1, 1] (the affine map), so ``2 sigma_pct
+    / 100`` in action units (0.03); or 100 (the action in %), so ``sigma_pct``. Under
+    ``action=incremental|residual_pi`` the same [-1, 1] action is ``delta_max`` % of command
+    (``u = u_ref + delta_max a``), so the command's noise is ``sigma_pct x delta_max / 50`` %
+    (0.3 % at the default delta_max 10), not ``sigma_pct`` % (a reading, kept: the wear study ran
+    with it; README "Config groups").
     """
     sigma = action_span(action_spec) * sigma_pct / 100.0
     noise = EXPLORATION.get(kind)(action_spec, sigma=sigma, theta=theta, dt=dt, decay=decay)

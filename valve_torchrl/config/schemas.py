@@ -381,7 +381,7 @@ class ExplorationConfig:
 
     name: str = "ou"
     kind: str = "ou"  # a name of agents.ddpg.EXPLORATION (ou | gaussian | none)
-    sigma_pct: float = 1.5  # sigma_0 in valve-% units (0.03 in action units)
+    sigma_pct: float = 1.5  # sigma_0 in % of the action's span (0.03 in action units; under action=incremental|residual_pi, x delta_max/50 % of command)
     theta: float = 0.15  # OU mean reversion, 1/s
     decay: float = 1e-5  # sigma_{k+1} = sigma_k (1 - decay), per agent step
 

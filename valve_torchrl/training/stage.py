@@ -430,7 +430,7 @@ def _validate_and_conclude(stage: StageSpec, agent: Agent, action_spec, state: T
                 logger.log_scalar(f"val/{k}", v, step=ep_now)
         log.info("%s episode %d: return %.1f, validation IAE %.1f, settling %.0f s", stage.name, ep_now,
                  sum(state.returns[-n_new:]) / n_new, val["iae"], val["settling_time_s"])
-    reason = _promotion(state.returns, stage.promote_at, stage.promote_window)
+    reason = _promotion(state.returns, stage.promote_at, stage.promote_window, n_new)
     stop = keep.stop_reason(state.returns, n_new) if reason is None else None
     finished = ep_now >= stage.episodes or reason is not None or stop is not None
     if reason is not None:
@@ -457,13 +457,20 @@ def _validation(actor, cfg: TrainConfig, action_spec, face: dict) -> dict[str, f
     return {k: float(res.metrics[k][0]) for k in ("iae", "settling_time_s", "overshoot_pct", "valve_travel")}
 
 
-def _promotion(returns: list[float], threshold: float | None, window: int) -> str | None:
-    """The promotion rule: the mean return over the last ``window`` episodes reaches ``threshold``."""
-    if threshold is None or len(returns) < window:
+def _promotion(returns: list[float], threshold: float | None, window: int, n_new: int = 1) -> str | None:
+    """The promotion rule: the mean return over a full window of ``window`` episodes reaches ``threshold``.
+
+    It is checked at each of the ``n_new`` episodes of the round just played (the first that
+    reaches it is named; the stage ends with the round, whose episodes are played). Checked at the
+    round's end alone it was the mean of disjoint blocks of ``env.num_envs`` episodes, not the
+    running mean SPEC's rule reads, and missed a window inside a round.
+    """
+    if threshold is None:
         return None
-    mean = sum(returns[-window:]) / window
-    if mean >= threshold:
-        return f"mean return {mean:.1f} over the last {window} episodes reached promote_at = {threshold:g}"
+    for k in range(max(window, len(returns) - n_new + 1), len(returns) + 1):  # k: 1-based episode
+        mean = sum(returns[k - window:k]) / window
+        if mean >= threshold:
+            return f"mean return {mean:.1f} over episodes {k - window + 1}-{k} reached promote_at = {threshold:g}"
     return None
 
 
