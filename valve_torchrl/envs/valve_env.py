@@ -35,7 +35,8 @@ its delay, so the loop starts from a zero state (valve, delay line, process and 
 0) at ``y = bias``, and the bias stays for the episode (``LoopEngine.reset_biased``). Each env may
 have its own delay and friction (several grades in one batch); they, the reference and the valve
 position are in the tensordict, so rollouts describe themselves. Seeding uses a private
-``torch.Generator``, never the global RNG.
+``torch.Generator``, never the global RNG's stream (``seed=None`` alone draws the generator's seed
+from it, once; training always passes a seed).
 
 ``error_integral="euler"`` observes the author's Discrete-Time Integrator (forward Euler at the
 agent's sample time, ``int_e[k] = Ts sum_{j<k} e[j]``) instead of the integral run every
