@@ -362,6 +362,9 @@ def test_a_present_but_unreadable_file_is_not_called_missing(tmp_path):
     assert "`eval/expt2_benchmark/metrics.json` is present but unreadable (the log names the error)" in md
     assert "`stability/ddpg/stability.json` is present but unreadable" in md
     assert "`eval/expt2_benchmark/metrics.json` is missing" not in md
+    # the headline's note too (it read "RL not evaluated" alone)
+    assert ("- expt2_benchmark: RL not evaluated (`eval/expt2_benchmark/metrics.json` is present but "
+            "unreadable (the log names the error))") in md
 
 
 def test_no_reproduce_dir_raises(tmp_path):

@@ -165,7 +165,12 @@ def _headline_section(ctx: Context) -> list[str]:
                              "travel the front needs for RL's IAE", "RL travel / that",
                              f"RL beats the best PI (<= x{FRONT_IAE_RATIO_MAX:g})",
                              "PID / best PI IAE at the PID's travel"], vs_front)
-    notes = [f"- {r['experiment']}: {r['rl_front']['status']}" for r in rows if r["rl_front"]["status"] is not None]
+    def why(r):  # "RL not evaluated" where the evaluation's file is there but cannot be read: say so
+        rel = f"eval/{r['experiment']}/metrics.json"
+        absent = ctx.res.experiments.get(r["experiment"]) is None and (ctx.res.root / rel).is_file()
+        return f"{r['rl_front']['status']} (`{rel}` {_absent(ctx.res.root, rel)})" if absent else r["rl_front"]["status"]
+
+    notes = [f"- {r['experiment']}: {why(r)}" for r in rows if r["rl_front"]["status"] is not None]
     notes += [f"- {r['experiment']}: the frontier run's PID was not compared ({r['rl_front']['consistency']})"
               for r in rows if (r["rl_front"]["consistency"] or "").startswith("unchecked")]
     if notes:
