@@ -51,8 +51,10 @@ from valve_torchrl import paper
 from valve_torchrl.analysis.front_comparison import (
     CONSISTENCY_RTOL,
     FRONT_IAE_RATIO_MAX,
+    NO_FRONT,
     FrontierRun,
     compare_with_front,
+    front_missing,
 )
 from valve_torchrl.formatting import fmt_number
 
@@ -678,8 +680,9 @@ def _expt6_traces(traces: Mapping[str, Mapping]) -> dict[str, Mapping]:
 
 
 def _problem(fronts: Mapping, experiment: str) -> str | None:
-    """Why the frontier.json of ``experiment`` on disk was left out (``front_comparison.Fronts``), or None."""
-    return (getattr(fronts, "problems", None) or {}).get(experiment)
+    """Why the frontier.json of ``experiment`` on disk was left out (``front_missing``), or None (no file)."""
+    why = front_missing(fronts, experiment)
+    return None if why == NO_FRONT else why
 
 
 #: Every finding: the paper's claims in the paper's order, then the claims beyond the paper (the

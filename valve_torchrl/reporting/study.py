@@ -30,7 +30,7 @@ from valve_torchrl.analysis.study import (  # noqa: E402
 from valve_torchrl.formatting import fmt_number  # noqa: E402
 from valve_torchrl.io import atomic_write_json, atomic_write_text  # noqa: E402
 from valve_torchrl.reporting.results import load_study  # noqa: E402
-from valve_torchrl.reporting.tables import figure, heading, iqr_cell, markdown_table  # noqa: E402
+from valve_torchrl.reporting.tables import figure, heading, iqr_cell, markdown_table, over_seeds  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -52,13 +52,6 @@ def verdict_cell(v: Mapping[str, Any]) -> str:
     """``**met** (k/n seeds)`` / ``not met`` / ``not judged`` for a verdict of the analysis."""
     word = {True: "**met**", False: "not met", None: "not judged"}[v["met"]]
     return f"{word} ({v['seeds_all']}/{v['n']} seeds meet all)"
-
-
-def _of(cell: str, q: Mapping[str, Any], n: int) -> str:
-    """``cell`` (a median of ``q``, :func:`~valve_torchrl.analysis.statistics.quartiles`) marked
-    ``(k/n)`` when it is over fewer than the arm's ``n`` seeds: the others have no value (the
-    front cannot place them, their flow diverged, or the metric does not apply to them)."""
-    return f"{cell} ({q['n']}/{n})" if q["median"] is not None and q["n"] < n else cell
 
 
 #: The tables' note on a median over fewer than the arm's seeds.
@@ -119,7 +112,7 @@ def _summary(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> list[st
         e1 = e[EXPERIMENTS[0]]["metrics"]
 
         def med(q, n=a["n"]):
-            return _of(fmt_number(q["median"]), q, n)
+            return over_seeds(fmt_number(q["median"]), q, n)
 
         rows.append([str(i + 1), _arm_cell(r["arm"], a), fmt_number(a["budget_scale"]), a["own_valve"], str(a["n"]),
                      *(x for expt in RANK_EXPERIMENTS for x in (med(e[expt]["front"]["iae_ratio"]),
@@ -148,7 +141,7 @@ def _front_tables(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> li
             for expt in RANK_EXPERIMENTS:
                 e = v["experiments"][expt]
                 fr = e["front"]
-                cells += [_of(iqr_cell(q), q, a["n"]) for q in (e["metrics"]["iae"], e["metrics"]["valve_travel"],
+                cells += [over_seeds(iqr_cell(q), q, a["n"]) for q in (e["metrics"]["iae"], e["metrics"]["valve_travel"],
                                                                   fr["iae_ratio"])]
                 cells.append(f"{fr['beyond']['count']}/{fr['beyond']['n']}")
             own = " (own)" if valve == a["own_valve"] else ""
@@ -178,9 +171,9 @@ def _expt1_table(agg: Mapping[str, Any], level: int, md_dir: Path | None) -> lis
             m = e["metrics"]
             t = v["terminations"]
             n = a["n"]
-            rows.append([_arm_cell(arm, a), valve, str(n), *(_of(iqr_cell(m[k]), m[k], n) for k in (
+            rows.append([_arm_cell(arm, a), valve, str(n), *(over_seeds(iqr_cell(m[k]), m[k], n) for k in (
                 "iae", "overshoot_pct", "settling_time_s")), f"{e['settled']['count']}/{e['settled']['n']}",
-                *(_of(iqr_cell(q), q, n) for q in (m["valve_travel"], m["tail_travel"], e["front"]["iae_ratio"])),
+                *(over_seeds(iqr_cell(q), q, n) for q in (m["valve_travel"], m["tail_travel"], e["front"]["iae_ratio"])),
                 f"{t['count']}/{t['n']}"])
     return lines + markdown_table(["arm", "valve", "seeds", "IAE", "overshoot %", "settling s", "settled",
                                    "travel %", "last-500 s travel %", "IAE / front", "terminations"], rows)

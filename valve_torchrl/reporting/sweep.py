@@ -19,7 +19,7 @@ from valve_torchrl.analysis.statistics import CONFIDENCE
 from valve_torchrl.analysis.sweep import SWEEP_METRICS, summarize
 from valve_torchrl.io import atomic_write_json, atomic_write_text
 from valve_torchrl.reporting.results import find_jobs
-from valve_torchrl.reporting.tables import ci_cell, code, heading, markdown_table
+from valve_torchrl.reporting.tables import ci_cell, code, heading, markdown_table, over_seeds
 
 log = logging.getLogger(__name__)
 
@@ -42,11 +42,8 @@ def render_markdown(summary: Mapping[str, Any], title: str = "Sweep") -> str:
         n_bad = len(r["failed"]) + len(r["unfinished"])
         n = len(r["seeds"])
         seeds = f"{n}" + (f" (+{n_bad} failed/unfinished)" if n_bad else "")
-        cells = []
-        for k, _ in SWEEP_METRICS:
-            cell = ci_cell(r[k]["median"], r[k]["ci_low"], r[k]["ci_high"])
-            cells.append(f"{cell} ({r[k]['n']}/{n})" if r[k]["median"] is not None and r[k]["n"] < n else cell)
-        rows.append([r["value"], seeds, *cells])
+        rows.append([r["value"], seeds, *(over_seeds(ci_cell(r[k]["median"], r[k]["ci_low"], r[k]["ci_high"]), r[k], n)
+                                          for k, _ in SWEEP_METRICS)])
     lines += markdown_table(["value", "seeds", *(label for _, label in SWEEP_METRICS)], rows)
     failures = [(r["value"], f) for r in summary["rows"] for f in r["failed"]]
     if failures:

@@ -15,7 +15,8 @@ from typing import Any
 
 from valve_torchrl.formatting import fmt_number
 
-__all__ = ["ci_cell", "code", "figure", "heading", "iqr_cell", "markdown_table", "range_cell", "relative_link"]
+__all__ = ["ci_cell", "code", "figure", "heading", "iqr_cell", "markdown_table", "over_seeds", "range_cell",
+           "relative_link"]
 
 
 def _cell(v: Any) -> str:
@@ -77,6 +78,13 @@ def range_cell(r: Mapping[str, Any]) -> str:
         return "\u221e" if v is None and r.get("n_infinite") else fmt_number(v)
 
     return f"{stat(r['median'])} [{stat(r['min'])}, {stat(r['max'])}]"
+
+
+def over_seeds(cell: str, stat: Mapping[str, Any], n: int) -> str:
+    """``cell`` (a median of ``stat``: ``quartiles`` or ``median_ci``, each with ``n`` and
+    ``median``) marked ``(k/n)`` when it is over fewer than the ``n`` seeds: the others have no
+    value (unplaced on the front, diverged, or the metric does not apply to them)."""
+    return f"{cell} ({stat['n']}/{n})" if stat["median"] is not None and stat["n"] < n else cell
 
 
 def ci_cell(value: Any, low: Any, high: Any) -> str:

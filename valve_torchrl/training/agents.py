@@ -48,7 +48,6 @@ seeds study finds the N runs, not N + 1.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import statistics
@@ -75,7 +74,7 @@ from valve_torchrl.agents.stacking import (
 )
 from valve_torchrl.config import ConfigError, TrainConfig
 from valve_torchrl.envs.agents_env import make_agents_env
-from valve_torchrl.io import atomic_write_json, guard_fresh, jsonable, read_json, same_json
+from valve_torchrl.io import atomic_write_json, guard_fresh, read_json, same_json
 from valve_torchrl.simulation import make_disturbances, resolve_device
 from valve_torchrl.training.curriculum import (
     CurvesPlotter,
@@ -181,8 +180,7 @@ def run_agents(plan: TrainPlan, out_dir: str | Path, *, on_round: Callable | Non
         for d in dirs:
             guard_fresh(d, (*STAGE_FILES, "stages", "training.json"))
     else:
-        # the listing as JSON holds it (a tuple axis reads back a list): compared with the file
-        check_resume_agents(out_dir, json.loads(json.dumps(jsonable(listing))))
+        check_resume_agents(out_dir, listing)
         for d, st in zip(dirs, stages, strict=True):
             check_resume_layout(d, [stage_dir_of(d, x, single) for x in st], single)
             announce_fresh_start(d)

@@ -33,7 +33,8 @@ import torch
 
 from valve_torchrl.config import ConfigError
 from valve_torchrl.config.compare import config_differences, train_defaults
-from valve_torchrl.io import RunDirError, atomic_write_text
+from valve_torchrl.io import RunDirError, atomic_write_text, read_json, same_json
+from valve_torchrl.training.plan import AGENTS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -131,10 +132,6 @@ def continue_to_budget(state, budget: int, where: str, *, may_extend: bool) -> b
     return True
 
 
-#: The file naming a stacked run's agents (``training.plan.AGENTS_FILE``; repeated here, a layer below).
-_AGENTS_FILE = "agents.json"
-
-
 def check_resume_layout(out_dir: Path, planned: list[Path], single: bool) -> None:
     """``resume=true``: refuse, before anything trains, a run directory laid out by another plan.
 
@@ -156,8 +153,8 @@ def check_resume_layout(out_dir: Path, planned: list[Path], single: bool) -> Non
         Naming what is on disk and the setting that would resume it.
     """
     out_dir = Path(out_dir)
-    if (out_dir / _AGENTS_FILE).exists():
-        raise RunDirError(f"{out_dir} holds a run of several agents ({_AGENTS_FILE}); resume it with its "
+    if (out_dir / AGENTS_FILE).exists():
+        raise RunDirError(f"{out_dir} holds a run of several agents ({AGENTS_FILE}); resume it with its "
                           "train.agents (and train.axes), or choose a new run directory")
     stages_dir = out_dir / "stages"
     if single and stages_dir.is_dir() and any(stages_dir.iterdir()):
@@ -178,27 +175,25 @@ def check_resume_layout(out_dir: Path, planned: list[Path], single: bool) -> Non
 def check_resume_agents(out_dir: Path, listing: dict) -> None:
     """``resume=true`` of a stacked run: refuse a directory whose ``agents.json`` lists other agents
     (another ``train.agents``, ``seed`` or ``train.axes``: new agent directories would train beside
-    the old ones, orphaned) or that holds a single run's results at its top."""
-    import json
-
+    the old ones, orphaned) or that holds a single run's results at its top. ``listing`` is the
+    plan's, as ``training.agents.run_agents`` writes it; compared as JSON holds it (``same_json``)."""
     out_dir = Path(out_dir)
     top = [n for n in ("checkpoint.pt", "policy.pt", "metrics.csv", "stages", "training.json") if (out_dir / n).exists()]
     if top:
         raise RunDirError(f"{out_dir} holds a single run's results ({top}); this plan stacks "
                           f"{listing['n_agents']} agents. Resume it without train.agents, or choose a new run directory")
-    path = out_dir / _AGENTS_FILE
+    path = out_dir / AGENTS_FILE
     if not path.is_file():
         return
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise RunDirError(f"{path}: present but unreadable ({err}); the run it lists cannot be checked") from None
+    old = read_json(path)
+    if old is None:
+        raise RunDirError(f"{path}: present but unreadable (the log names the error); the run it lists cannot be checked")
     # each agent's entry as planned (a finished run adds its objective and final return to it); the
     # lists may differ in length (another train.agents): the surplus stays and the comparison names it
     planned = [{k: a.get(k) for k in new} for a, new in zip(old.get("agents") or [], listing["agents"], strict=False)]
     old = {**old, "agents": planned + (old.get("agents") or [])[len(planned):]}
     keys = ("n_agents", "curriculum", "axes", "agents")
-    differ = [k for k in keys if old.get(k) != listing.get(k)]
+    differ = [k for k in keys if not same_json(old.get(k), listing.get(k))]
     if differ:
         words = "; ".join(f"{k}: {old.get(k)!r} on disk, {listing.get(k)!r} now" for k in differ)
         raise RunDirError(f"{out_dir} holds another set of agents ({path}): {words}. Resume it with its "
